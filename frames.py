@@ -1,0 +1,207 @@
+"""SE(3) helpers and the frame glossary used everywhere in alight.
+
+Monogram notation (Drake style): ``T_AB`` is the pose of frame B in frame A, a 4x4
+homogeneous matrix, so ``p_A = T_AB @ p_B`` and inner letters cancel:
+``T_WC = T_WB @ T_BG @ T_GC``. ``R_AB`` is a 3x3 rotation, ``p_AB`` the origin of B
+in A. A trailing ``_X`` names the frame a vector is expressed in: ``v_WB_W``.
+
+=======  ================================  ==========================================
+letter   frame                             axes
+=======  ================================  ==========================================
+W        world (inertial)                  ENU, z up
+P        platform (moving target vehicle)  x forward, y left, z up
+F        fiducial tag                      AprilTag convention: origin at the tag
+                                           centre, x right, y down (as printed and
+                                           seen from above), z into the tag
+B        quadrotor body                    FLU: x forward, y left, z up
+BP       body-planar (B without roll and   x forward, y left, z up
+         pitch)
+G        gimbal                            see ``scenes.quadrotor``
+C        camera                            OpenCV: x right, y down, z forward
+M        Mitsuba sensor                    x left, y up, z forward (only in render/)
+=======  ================================  ==========================================
+
+Angles are radians unless the name ends in ``_deg``. Quaternions appear only at I/O
+and are named with their order (``q_WB_xyzw``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = [
+    "rot_x",
+    "rot_y",
+    "rot_z",
+    "rpy_to_R",
+    "R_to_rpy",
+    "make_T",
+    "T_inv",
+    "transform_points",
+    "R_to_quat_xyzw",
+    "quat_xyzw_to_R",
+    "slerp_R",
+    "wrap_angle",
+    "look_at_R",
+    "is_rotation",
+]
+
+
+def rot_x(angle: float) -> np.ndarray:
+    """Rotation about x by ``angle`` [rad]; returns (3, 3)."""
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(angle: float) -> np.ndarray:
+    """Rotation about y by ``angle`` [rad]; returns (3, 3)."""
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(angle: float) -> np.ndarray:
+    """Rotation about z by ``angle`` [rad]; returns (3, 3)."""
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rpy_to_R(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """Z-Y-X (yaw, then pitch, then roll) Euler angles [rad] to ``R_AB`` (3, 3).
+
+    ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)``: the aerospace convention for a body
+    frame B relative to a z-up parent A.
+    """
+    return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
+
+
+def R_to_rpy(R: np.ndarray) -> tuple[float, float, float]:
+    """Inverse of :func:`rpy_to_R`; returns (roll, pitch, yaw) [rad].
+
+    Pitch is in [-pi/2, pi/2]; at the singularity roll is set to 0.
+    """
+    R = np.asarray(R, dtype=float)
+    pitch = -math.asin(max(-1.0, min(1.0, R[2, 0])))
+    if abs(R[2, 0]) > 1.0 - 1e-12:
+        roll = 0.0
+        yaw = math.atan2(-R[0, 1], R[1, 1])
+    else:
+        roll = math.atan2(R[2, 1], R[2, 2])
+        yaw = math.atan2(R[1, 0], R[0, 0])
+    return roll, pitch, yaw
+
+
+def make_T(R: np.ndarray | None = None, p: np.ndarray | None = None) -> np.ndarray:
+    """Homogeneous (4, 4) pose from rotation (3, 3) and translation (3,) [m]."""
+    T = np.eye(4)
+    if R is not None:
+        T[:3, :3] = R
+    if p is not None:
+        T[:3, 3] = np.asarray(p, dtype=float).reshape(3)
+    return T
+
+
+def T_inv(T: np.ndarray) -> np.ndarray:
+    """Inverse of a rigid (4, 4) pose: ``T_BA`` from ``T_AB``."""
+    T = np.asarray(T, dtype=float)
+    R = T[:3, :3]
+    out = np.eye(4)
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ T[:3, 3]
+    return out
+
+
+def transform_points(T_AB: np.ndarray, p_B: np.ndarray) -> np.ndarray:
+    """Apply ``T_AB`` to points ``p_B`` of shape (..., 3) [m]; returns (..., 3) in A."""
+    p_B = np.asarray(p_B, dtype=float)
+    return p_B @ T_AB[:3, :3].T + T_AB[:3, 3]
+
+
+def R_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
+    """Rotation (3, 3) to unit quaternion (4,) ordered x, y, z, w with w >= 0."""
+    R = np.asarray(R, dtype=float)
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    if tr > 0.0:
+        s = math.sqrt(tr + 1.0) * 2.0
+        w = 0.25 * s
+        x = (R[2, 1] - R[1, 2]) / s
+        y = (R[0, 2] - R[2, 0]) / s
+        z = (R[1, 0] - R[0, 1]) / s
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2]) * 2.0
+        w = (R[2, 1] - R[1, 2]) / s
+        x = 0.25 * s
+        y = (R[0, 1] + R[1, 0]) / s
+        z = (R[0, 2] + R[2, 0]) / s
+    elif R[1, 1] > R[2, 2]:
+        s = math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2]) * 2.0
+        w = (R[0, 2] - R[2, 0]) / s
+        x = (R[0, 1] + R[1, 0]) / s
+        y = 0.25 * s
+        z = (R[1, 2] + R[2, 1]) / s
+    else:
+        s = math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1]) * 2.0
+        w = (R[1, 0] - R[0, 1]) / s
+        x = (R[0, 2] + R[2, 0]) / s
+        y = (R[1, 2] + R[2, 1]) / s
+        z = 0.25 * s
+    q = np.array([x, y, z, w])
+    q /= np.linalg.norm(q)
+    return q if q[3] >= 0.0 else -q
+
+
+def quat_xyzw_to_R(q_xyzw: np.ndarray) -> np.ndarray:
+    """Unit quaternion (4,) ordered x, y, z, w to rotation (3, 3)."""
+    x, y, z, w = np.asarray(q_xyzw, dtype=float) / np.linalg.norm(q_xyzw)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def slerp_R(R0: np.ndarray, R1: np.ndarray, s: float) -> np.ndarray:
+    """Spherical interpolation between rotations (3, 3); ``s`` in [0, 1]."""
+    q0 = R_to_quat_xyzw(R0)
+    q1 = R_to_quat_xyzw(R1)
+    d = float(np.dot(q0, q1))
+    if d < 0.0:  # take the short way round
+        q1, d = -q1, -d
+    if d > 1.0 - 1e-9:
+        q = q0 + s * (q1 - q0)
+    else:
+        th = math.acos(d)
+        q = (math.sin((1 - s) * th) * q0 + math.sin(s * th) * q1) / math.sin(th)
+    return quat_xyzw_to_R(q)
+
+
+def wrap_angle(a):
+    """Wrap angle(s) [rad] to [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def look_at_R(forward: np.ndarray, up_hint: np.ndarray) -> np.ndarray:
+    """Rotation ``R_WC`` of an OpenCV camera whose z axis points along ``forward``.
+
+    ``up_hint`` (3,) is a world direction that should appear *up* in the image
+    (the camera's -y). Raises ValueError when they are parallel.
+    """
+    z = np.asarray(forward, dtype=float)
+    z = z / np.linalg.norm(z)
+    up = np.asarray(up_hint, dtype=float)
+    x = np.cross(z, up)  # x right = forward x up ... (y down = -up)
+    n = np.linalg.norm(x)
+    if n < 1e-9:
+        raise ValueError("look_at_R: forward and up_hint are parallel")
+    x /= n
+    y = np.cross(z, x)
+    return np.column_stack([x, y, z])
+
+
+def is_rotation(R: np.ndarray, tol: float = 1e-9) -> bool:
+    """True when R (3, 3) is orthonormal with determinant +1 within ``tol``."""
+    R = np.asarray(R, dtype=float)
+    return bool(np.allclose(R.T @ R, np.eye(3), atol=tol) and abs(np.linalg.det(R) - 1) < tol)
