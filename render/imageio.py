@@ -1,0 +1,104 @@
+"""Image files: linear EXR (OpenEXR) and 8-bit / 16-bit PNG (OpenCV), written atomically.
+
+Every writer writes to a temporary name in the same folder and renames it, so a
+killed run never leaves a half-written image under the final name.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+
+def _atomic_target(path: Path, suffix: str):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=suffix, dir=path.parent)
+    os.close(fd)
+    return Path(tmp)
+
+
+def write_exr(path, rgb: np.ndarray) -> None:
+    """Write a linear float image (H, W, 3) as a 32-bit float, ZIP-compressed RGB EXR."""
+    import OpenEXR
+
+    rgb = np.ascontiguousarray(rgb, dtype=np.float32)
+    if rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise ValueError(f"write_exr: expected (H, W, 3), got {rgb.shape}")
+    path = Path(path)
+    tmp = _atomic_target(path, ".exr")
+    try:
+        OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}, {"RGB": rgb}).write(str(tmp))
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def read_exr(path) -> np.ndarray:
+    """Read an EXR's RGB (or Y, broadcast to RGB) as float32 (H, W, 3)."""
+    import OpenEXR
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no EXR file at {path}")
+    try:
+        f = OpenEXR.File(str(path))
+        ch = f.channels()
+    except Exception as e:  # OpenEXR raises plain exceptions on corrupt files
+        raise ValueError(f"{path}: not a readable EXR file ({e})") from e
+    if "RGB" in ch:
+        return np.asarray(ch["RGB"].pixels, dtype=np.float32)
+    if "RGBA" in ch:
+        return np.asarray(ch["RGBA"].pixels, dtype=np.float32)[..., :3]
+    if "Y" in ch:
+        y = np.asarray(ch["Y"].pixels, dtype=np.float32)
+        return np.repeat(y[..., None], 3, axis=2)
+    raise ValueError(f"{path}: EXR has no RGB or Y channels (has {sorted(ch)})")
+
+
+def write_png(path, img: np.ndarray) -> None:
+    """Write uint8 or uint16 (H, W) or (H, W, 3) RGB image as PNG (channel order RGB on disk)."""
+    import cv2
+
+    img = np.asarray(img)
+    if img.dtype not in (np.uint8, np.uint16):
+        raise ValueError(f"write_png: expected uint8 or uint16, got {img.dtype}")
+    path = Path(path)
+    tmp = _atomic_target(path, ".png")
+    try:
+        out = img[..., ::-1] if img.ndim == 3 else img  # OpenCV writes BGR
+        if not cv2.imwrite(str(tmp), np.ascontiguousarray(out)):
+            raise OSError(f"cv2.imwrite failed for {path}")
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def read_png(path) -> np.ndarray:
+    """Read a PNG/JPEG as RGB (H, W, 3) or grey (H, W), keeping its bit depth."""
+    import cv2
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no image file at {path}")
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise ValueError(f"{path}: not a readable image")
+    if img.ndim == 3:
+        img = img[..., 2::-1] if img.shape[2] >= 3 else img
+    return np.ascontiguousarray(img)
+
+
+def atomic_write_text(path, text: str) -> None:
+    path = Path(path)
+    tmp = _atomic_target(path, ".tmp")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()

@@ -1,0 +1,109 @@
+"""The dataset's per-frame ground truth as typed records, and their JSON form.
+
+``frames.jsonl`` holds one :class:`FrameRecord` per line (see README "Dataset format").
+Poses are 4x4 row-major nested lists; pixel coordinates follow the OpenCV pixel-centre
+convention (``render.camera``). Reading needs no Mitsuba.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+SCHEMA_VERSION = 1
+
+
+@dataclass(frozen=True)
+class TagTruth:
+    """Ground truth of one tag (a nested pad has one per level) in one frame.
+
+    ``corners_px`` (4, 2): the detected square's corners in the order of
+    ``scenes.tags.tag_corners_F``, OpenCV pixel convention (valid even when outside
+    the image, None when behind the camera); ``T_CF`` (4, 4) tag pose in the camera
+    frame; ``in_frame``: all four corners inside the image and in front of the camera;
+    ``visible``: in frame and the line of sight unobstructed (``visible_fraction``
+    >= 0.99); ``side_px``: mean edge length of the projected square;
+    ``shadow_fraction``: fraction of the printed tag area in the sun's shadow, from
+    occlusion rays (not pixels)."""
+
+    family: str
+    tag_id: int
+    size: float
+    level: int
+    corners_px: list | None
+    T_CF: list
+    in_frame: bool
+    visible: bool
+    visible_fraction: float
+    side_px: float
+    shadow_fraction: float
+
+    def corners(self) -> np.ndarray | None:
+        return None if self.corners_px is None else np.asarray(self.corners_px, dtype=float)
+
+
+@dataclass(frozen=True)
+class FrameRecord:
+    """One frame: index, sequence, time [s], files, poses, platform state, sun, exposure, tags."""
+
+    frame: int
+    sequence: int
+    index_in_sequence: int
+    t: float
+    mitsuba_seed: int
+    exr: str
+    png: str
+    T_WB: list
+    T_WC: list
+    T_WP: list
+    platform: dict
+    sun: dict
+    exposure: float
+    tags: tuple[TagTruth, ...]
+
+    def to_json(self) -> str:
+        d = asdict(self)
+        d["tags"] = [asdict(t) for t in self.tags]
+        return json.dumps(d, separators=(",", ":"), sort_keys=True)
+
+    @staticmethod
+    def from_json(line: str) -> "FrameRecord":
+        d = json.loads(line)
+        d["tags"] = tuple(TagTruth(**t) for t in d["tags"])
+        return FrameRecord(**d)
+
+
+def read_frames(dataset_dir) -> list[FrameRecord]:
+    """All complete frame records of a dataset, sorted by frame index.
+
+    A trailing partial line (a run killed mid-write) is ignored; any other unreadable
+    line is an error naming the file and line number.
+    """
+    path = Path(dataset_dir) / "frames.jsonl"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no frames.jsonl (is {dataset_dir} an alight dataset?)")
+    lines = path.read_text().split("\n")
+    out = []
+    for i, line in enumerate(lines):
+        if not line.strip():
+            continue
+        try:
+            out.append(FrameRecord.from_json(line))
+        except (json.JSONDecodeError, TypeError, KeyError) as e:
+            if i == len(lines) - 1:  # last line without newline: killed mid-write
+                break
+            raise ValueError(f"{path}:{i + 1}: corrupt frame record ({e})") from e
+    return sorted(out, key=lambda r: r.frame)
+
+
+def read_dataset_meta(dataset_dir) -> dict:
+    path = Path(dataset_dir) / "dataset.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no dataset.json (is {dataset_dir} an alight dataset?)")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: not valid JSON ({e})") from e

@@ -1,0 +1,155 @@
+"""Datasets end to end: determinism, resume after interruption, config errors, CLI."""
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from alight import config
+from alight.cli import main
+from alight.config import ConfigError, from_dict
+from alight.render.dataset import DatasetConfig, DatasetExistsError, expand, generate, load_config
+from alight.render.manifest import read_frames
+
+from .conftest import TINY
+
+
+def _digest(d: Path) -> dict:
+    return {str(p.relative_to(d)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(d.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The tiny dataset rendered once, uninterrupted, with one worker."""
+    out = tmp_path_factory.mktemp("ref") / "ds"
+    generate(from_dict(DatasetConfig, TINY), out, workers=1, progress=False)
+    return out
+
+
+def test_dataset_layout_and_ground_truth(reference):
+    meta = json.loads((reference / "dataset.json").read_text())
+    assert meta["schema_version"] == 1 and meta["seed"] == 7 and meta["frames"] == 6
+    assert len(meta["sequences"]) == 2 and meta["sequences"][1]["overrides"] == {"scenario.tag.print": "bluegreen"}
+    K = np.array(meta["camera"]["K"])
+    assert K[0, 2] == pytest.approx(79.5) and K[1, 2] == pytest.approx(59.5)
+    recs = read_frames(reference)
+    assert [r.frame for r in recs] == list(range(6))
+    for r in recs:
+        assert (reference / r.exr).is_file() and (reference / r.png).is_file()
+        t = r.tags[0]
+        assert t.in_frame and t.visible and 0.0 <= t.shadow_fraction <= 1.0
+        assert r.t == pytest.approx(r.index_in_sequence / 10.0)
+    # The resolved config written beside the data loads back to the same config.
+    assert config.load_toml(DatasetConfig, reference / "config.toml") == from_dict(DatasetConfig, TINY)
+
+
+def test_same_seed_same_bytes_whatever_the_worker_count(reference, tmp_path):
+    out = tmp_path / "two"
+    generate(from_dict(DatasetConfig, TINY), out, workers=2, progress=False)
+    assert _digest(out) == _digest(reference)
+
+
+def test_resume_after_partial_run_is_byte_identical(reference, tmp_path):
+    out = tmp_path / "partial"
+    generate(from_dict(DatasetConfig, TINY), out, workers=1, progress=False)
+    # Simulate a run killed mid-way: frames 2 and 4 lost their images (one half
+    # renamed, one never written), and the manifest ends in a torn line.
+    (out / "png" / "000002.png").unlink()
+    (out / "exr" / "000004.exr").unlink()
+    lines = (out / "frames.jsonl").read_text().splitlines()
+    (out / "frames.jsonl").write_text("\n".join(lines[:5]) + "\n" + lines[5][:40])
+    generate(from_dict(DatasetConfig, TINY), out, workers=1, progress=False)
+    assert _digest(out) == _digest(reference)
+
+
+def test_kill_9_then_rerun_finishes_identically(reference, tmp_path):
+    out = tmp_path / "killed"
+    cfg_file = tmp_path / "tiny.toml"
+    cfg_file.write_text(config.dumps_toml(from_dict(DatasetConfig, TINY)))
+    cmd = [sys.executable, "-m", "alight.cli", "dataset", "--config", str(cfg_file), "--out", str(out),
+           "--workers", "1", "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    manifest = out / "frames.jsonl"
+    while time.time() < deadline and proc.poll() is None:
+        if manifest.exists() and manifest.read_text().count("\n") >= 2:
+            break
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = len(read_frames(out))
+    assert done < 6, "the run finished before it could be killed; make TINY slower"
+    assert subprocess.run(cmd, capture_output=True).returncode == 0
+    assert _digest(out) == _digest(reference)
+
+
+def test_other_config_refused_unless_overwrite(reference, tmp_path):
+    out = tmp_path / "ds"
+    generate(from_dict(DatasetConfig, TINY), out, workers=1, progress=False)
+    other = from_dict(DatasetConfig, {**TINY, "seed": 8})
+    with pytest.raises(DatasetExistsError, match="different config"):
+        generate(other, out, workers=1, progress=False)
+    assert _digest(out) == _digest(reference)  # nothing lost
+    generate(other, out, workers=1, progress=False, overwrite=True)
+    assert json.loads((out / "dataset.json").read_text())["seed"] == 8
+
+
+@pytest.mark.parametrize("patch, key", [
+    ({"scenario": {"tag": {"pad": "custom", "ids": [0], "sizes": [-0.5]}}}, "scenario.tag.sizes"),
+    ({"scenario": {"sun": {"elevation_deg": -10.0}}}, "scenario.sun.elevation_deg"),
+    ({"camera": {"fov_deg": 180.0}}, "camera.fov_deg"),
+    ({"camera": {"fov_deg": "wide"}}, "camera.fov_deg"),
+    ({"camera": {"width": 640}}, "camera.width"),
+    ({"render": {"spp": 0}}, "render.spp"),
+    ({"sweep": [{"key": "scenario.sun.elevation_deg", "values": [30.0, -1.0]}]}, "scenario.sun.elevation_deg"),
+    ({"sweep": [{"key": "scenario.nope", "values": [1]}]}, "scenario.nope"),
+])
+def test_config_errors_name_the_key(patch, key):
+    def merge(a, b):
+        out = dict(a)
+        for k, v in b.items():
+            out[k] = merge(a[k], v) if isinstance(v, dict) and isinstance(a.get(k), dict) else v
+        return out
+    with pytest.raises(ConfigError) as e:
+        expand(from_dict(DatasetConfig, merge(TINY, patch)))
+    assert key in str(e.value)
+
+
+def test_cli_config_error_before_rendering(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\n[camera]\nfov_deg = 0.0\n')
+    assert main(["dataset", "--config", str(bad), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "camera.fov_deg" in err and str(bad) in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_presets_load_and_validate():
+    for name in ("shadow-sweep", "own-shadow", "sun-angles", "nested-descent"):
+        seqs = expand(load_config(preset=name))
+        assert 100 <= sum(s.n_frames for s in seqs) <= 400
+    with pytest.raises(ConfigError, match="unknown preset"):
+        load_config(preset="nope")
+
+
+def test_cli_dataset_and_info(tmp_path, capsys):
+    cfg_file = tmp_path / "tiny.toml"
+    cfg_file.write_text(config.dumps_toml(from_dict(DatasetConfig, TINY)))
+    out = tmp_path / "ds"
+    assert main(["dataset", "--config", str(cfg_file), "--out", str(out), "--workers", "1", "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["dataset", "info", str(out), "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["frames"] == 6 and sum(s["shadow_fraction_histogram"]["counts"]) == 6
+    assert main(["render", "--config", str(cfg_file), "--frame", "1", "--out", str(tmp_path / "f.png"), "--json"]) == 0
+    rec = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    ref = read_frames(out)[1]
+    assert rec["tags"][0]["corners_px"] == ref.tags[0].corners_px
