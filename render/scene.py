@@ -76,10 +76,14 @@ class SceneRenderer:
         has_uv = m.uv is not None
         mesh = mi.Mesh(name, len(m.vertices), len(m.faces), props=props, has_vertex_texcoords=has_uv)
         p = mi.traverse(mesh)
-        p["vertex_positions"] = mi.Float(np.asarray(m.vertices, dtype=np.float32).ravel())
-        p["faces"] = mi.UInt32(np.asarray(m.faces, dtype=np.uint32).ravel())
+        # Buffer types differ by variant (mi.Float for JIT variants, an ArrayXf in scalar
+        # ones): build each from the type the mesh already holds.
+        fbuf, ubuf = type(p["vertex_positions"]), type(p["faces"])
+        self._fbuf = fbuf
+        p["vertex_positions"] = fbuf(np.asarray(m.vertices, dtype=np.float32).ravel())
+        p["faces"] = ubuf(np.asarray(m.faces, dtype=np.uint32).ravel())
         if has_uv:
-            p["vertex_texcoords"] = mi.Float(np.asarray(m.uv, dtype=np.float32).ravel())
+            p["vertex_texcoords"] = fbuf(np.asarray(m.uv, dtype=np.float32).ravel())
         p.update()
         return mesh
 
@@ -164,9 +168,8 @@ class SceneRenderer:
         for name, frame in self._moving.items():
             T = st.T_WP if frame == "P" else st.T_WB
             v = frames.transform_points(T, self._rest[name].vertices).astype(np.float32)
-            self.params[f"{name}.vertex_positions"] = mi.Float(v.ravel())
-        self.params["sensor.to_world"] = mi.ScalarTransform4f(T_WM_from_T_WC(st.T_WC)) if self._scalar else \
-            mi.Transform4f(T_WM_from_T_WC(st.T_WC))
+            self.params[f"{name}.vertex_positions"] = self._fbuf(v.ravel())
+        self.params["sensor.to_world"] = type(self.params["sensor.to_world"])(T_WM_from_T_WC(st.T_WC))
         self.params.update()
 
     @property

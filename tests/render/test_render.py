@@ -107,3 +107,18 @@ def test_corrupt_image_files_named(tmp_path):
         read_exr(tmp_path / "bad.exr")
     with pytest.raises(FileNotFoundError, match="missing.png"):
         read_png(tmp_path / "missing.png")
+
+
+def test_scalar_fallback_variant_agrees_with_default():
+    """The scalar fallback renders the same scene and ground truth as the default variant."""
+    sc = ScenarioConfig(sun=SunConfig(model="directional"),
+                        approach=ApproachConfig(kind="hover", start_offset=(0.0, 0.0, 2.0)))
+    cam = CameraConfig(width_px=80, height_px=60)
+    out = {}
+    for variant in ("scalar_rgb", "auto"):
+        r = SceneRenderer(sc, cam, RenderConfig(variant=variant, spp=8))
+        st = world_states(sc, np.array([0.3]))[0]
+        out[variant] = (r.render(st, seed=1), tag_truths(r, st)[0])
+    (a, ta), (b, tb) = out["scalar_rgb"], out["auto"]
+    assert abs(a.mean() - b.mean()) < 0.02 * b.mean()
+    assert ta.corners_px == tb.corners_px and ta.shadow_fraction == tb.shadow_fraction == 0.0
