@@ -1,0 +1,40 @@
+"""Target estimation: measurement chain, pose history and the target EKF.
+
+``FilterpyTargetEKF`` is not re-exported here: import it from
+:mod:`alight.estimation.ekf`, where it is built on first use (filterpy is slow to import).
+"""
+
+from .chain import (
+    R_GC_DOWN,
+    GimbalAngles,
+    GimbalMount,
+    T_WC_from,
+    body_planar_yaw,
+    p_BP_from_gimbal,
+    p_G_from_camera,
+    p_W_from_body_planar,
+    tag_position_W,
+)
+from .ekf import EKFConfig, TargetEKF, TargetEstimate, UpdateResult, ekf_predict, ekf_update
+from .history import PoseHistory, PoseHistoryConfig, PoseSample
+
+__all__ = [
+    "R_GC_DOWN",
+    "GimbalAngles",
+    "GimbalMount",
+    "T_WC_from",
+    "body_planar_yaw",
+    "p_BP_from_gimbal",
+    "p_G_from_camera",
+    "p_W_from_body_planar",
+    "tag_position_W",
+    "EKFConfig",
+    "TargetEKF",
+    "TargetEstimate",
+    "UpdateResult",
+    "ekf_predict",
+    "ekf_update",
+    "PoseHistory",
+    "PoseHistoryConfig",
+    "PoseSample",
+]

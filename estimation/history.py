@@ -1,0 +1,132 @@
+"""Short history of the quadrotor's pose and gimbal angles, queried at camera capture times.
+
+A detection is made from an image captured at ``t_capture``, and the chain in
+:mod:`alight.estimation.chain` must use the body pose and gimbal angles *of that
+instant*, not the newest ones. :class:`PoseHistory` keeps the last ``max_len``
+samples (a bounded deque) and interpolates between them:
+
+* positions ``p_WB`` and gimbal angles: linear (angles along the short way round);
+* attitude ``R_WB``: slerp (:func:`alight.frames.slerp_R`).
+
+Times outside the kept window ``[t_oldest, t_newest]`` raise ValueError naming the
+time and the window, except within ``clamp_tol_s`` of either end, where the end
+sample is returned (its time set to the query time). The default tolerance (1 ms)
+bounds the extrapolation error by ``speed * 1 ms`` (1 cm at 10 m/s), half the
+detector's noise, and absorbs timestamp jitter between camera and autopilot.
+"""
+
+from __future__ import annotations
+
+import bisect
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config import param, _check_range
+from ..frames import is_rotation, slerp_R, wrap_angle
+from .chain import GimbalAngles, _finite_array, _finite_float, body_planar_yaw
+
+__all__ = ["PoseHistoryConfig", "PoseSample", "PoseHistory"]
+
+
+@dataclass(frozen=True)
+class PoseHistoryConfig:
+    max_len: int = param(400, ge=2, le=1_000_000,
+                         doc="samples kept: 2 s at a 200 Hz pose rate, longer than detector latency "
+                             "(tens of ms) plus the EKF's delay buffer (0.5 s)")
+    clamp_tol_s: float = param(1e-3, ge=0.0, le=0.1,
+                               doc="[s] queries this close outside the window return the end sample; "
+                                   "1 ms bounds the error by 1 cm at 10 m/s")
+
+    def __post_init__(self):
+        for f in self.__dataclass_fields__.values():
+            _check_range(f.name, getattr(self, f.name), f.metadata)
+
+
+@dataclass(frozen=True, eq=False)
+class PoseSample:
+    """Body pose and gimbal angles at time ``t`` [s].
+
+    p_WB (3,) [m] body origin in W; R_WB (3, 3) body attitude in W; ``gimbal``
+    joint angles relative to BP.
+    """
+
+    t: float
+    p_WB: np.ndarray
+    R_WB: np.ndarray
+    gimbal: GimbalAngles
+
+    @property
+    def yaw(self) -> float:
+        """Yaw [rad] of BP in W (see :func:`alight.estimation.chain.body_planar_yaw`)."""
+        return body_planar_yaw(self.R_WB)
+
+
+class PoseHistory:
+    """Bounded, time-ordered pose history with interpolating queries (module doc)."""
+
+    def __init__(self, config: PoseHistoryConfig = PoseHistoryConfig()):
+        self.config = config
+        self._t: deque[float] = deque(maxlen=config.max_len)
+        self._s: deque[PoseSample] = deque(maxlen=config.max_len)
+
+    def __len__(self) -> int:
+        return len(self._t)
+
+    @property
+    def window(self) -> tuple[float, float] | None:
+        """(oldest, newest) kept time [s], or None when empty."""
+        return (self._t[0], self._t[-1]) if self._t else None
+
+    def push(self, t: float, p_WB: np.ndarray, R_WB: np.ndarray, gimbal: GimbalAngles) -> None:
+        """Append a sample at time ``t`` [s]; times must strictly increase.
+
+        p_WB (3,) [m] in W, R_WB (3, 3) rotation body->W, ``gimbal`` angles [rad].
+        The oldest sample is dropped once ``max_len`` are kept.
+        """
+        t = _finite_float("t", t)
+        if self._t and not t > self._t[-1]:
+            raise ValueError(f"t={t!r} s: pose times must strictly increase (newest is {self._t[-1]!r} s)")
+        p = _finite_array("p_WB", p_WB, (3,)).copy()
+        R = _finite_array("R_WB", R_WB, (3, 3)).copy()
+        if not is_rotation(R, tol=1e-6):
+            raise ValueError(f"R_WB at t={t!r} s: not a rotation (within 1e-6)")
+        if not isinstance(gimbal, GimbalAngles):
+            raise ValueError(f"gimbal at t={t!r} s: expected GimbalAngles, got {type(gimbal).__name__}")
+        p.setflags(write=False)
+        R.setflags(write=False)
+        self._t.append(t)
+        self._s.append(PoseSample(t, p, R, gimbal))
+
+    def query(self, t: float) -> PoseSample:
+        """Interpolated sample at ``t`` [s] (module doc for the rules and errors)."""
+        t = _finite_float("t", t)
+        if not self._t:
+            raise ValueError(f"t={t!r} s: pose history is empty")
+        t0, t1 = self._t[0], self._t[-1]
+        tol = self.config.clamp_tol_s
+        if t <= t0:
+            if t0 - t > tol:
+                raise ValueError(f"t={t!r} s is before the pose history window [{t0!r}, {t1!r}] s "
+                                 f"(clamp tolerance {tol} s)")
+            return self._at(0, t)
+        if t >= t1:
+            if t - t1 > tol:
+                raise ValueError(f"t={t!r} s is after the pose history window [{t0!r}, {t1!r}] s "
+                                 f"(clamp tolerance {tol} s)")
+            return self._at(len(self._t) - 1, t)
+        i = bisect.bisect_right(self._t, t)  # t_{i-1} <= t < t_i
+        a, b = self._s[i - 1], self._s[i]
+        s = (t - a.t) / (b.t - a.t)
+        p = a.p_WB + s * (b.p_WB - a.p_WB)
+        R = slerp_R(a.R_WB, b.R_WB, s)
+        g = GimbalAngles(
+            float(wrap_angle(a.gimbal.roll + s * wrap_angle(b.gimbal.roll - a.gimbal.roll))),
+            float(wrap_angle(a.gimbal.pitch + s * wrap_angle(b.gimbal.pitch - a.gimbal.pitch))),
+        )
+        return PoseSample(t, p, R, g)
+
+    def _at(self, i: int, t: float) -> PoseSample:
+        s = self._s[i]
+        return PoseSample(t, s.p_WB, s.R_WB, s.gimbal)
