@@ -20,6 +20,7 @@ from ..config import param
 # R_CM: Mitsuba's sensor axes (x left, y up, z forward) expressed in OpenCV's camera
 # frame (x right, y down, z forward). The only place the two conventions meet.
 R_CM = np.diag([-1.0, -1.0, 1.0])
+R_CM.flags.writeable = False  # a shared constant
 
 
 @dataclass(frozen=True)

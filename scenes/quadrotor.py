@@ -26,6 +26,7 @@ MAX_TILT = math.radians(60.0)  # tilt limit of the attitude derived from an appr
 
 # Camera axes in G at zero gimbal angles: columns are x_C, y_C, z_C expressed in G.
 R_GC_DOWN = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+R_GC_DOWN.flags.writeable = False  # a shared constant
 
 
 @dataclass(frozen=True)

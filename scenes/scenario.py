@@ -29,6 +29,7 @@ from .materials import INKS, PRINTS
 from .sun import SunConfig, direction_to_sun_W, sun_angles_deg
 
 R_PF = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+R_PF.flags.writeable = False  # a shared constant
 TAG_LIFT = 0.001  # the tag lies 1 mm above the deck so the two never z-fight [m]
 
 

@@ -1,5 +1,7 @@
 """Real (tiny) Mitsuba renders checked against geometry, not frozen pixels."""
 
+import os
+
 import numpy as np
 import pytest
 
@@ -99,6 +101,9 @@ def test_exr_png_round_trip(tmp_path, rng):
     write_png(tmp_path / "b.png", png16)
     np.testing.assert_array_equal(read_png(tmp_path / "b.png"), png16)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.exr", "a.png", "b.png"]  # no temp files left
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (tmp_path / "a.exr").stat().st_mode & 0o777 == 0o666 & ~umask  # readable, not mkstemp's 0600
 
 
 def test_corrupt_image_files_named(tmp_path):
