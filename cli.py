@@ -86,6 +86,93 @@ def cmd_render(args) -> int:
     return 0
 
 
+def cmd_score(args) -> int:
+    from .detector.pipeline import DetectorConfig
+    from .eval.score import ScoreConfig, score
+
+    variants = [v.strip() for v in args.variants.split(",") if v.strip()]
+    if not variants:
+        raise ConfigError("--variants", "give at least one variant, e.g. gray,invariant+window")
+    det = DetectorConfig(backend=args.backend, quad_decimate=args.quad_decimate, alpha=args.alpha)
+    out = args.out or str(Path(args.dataset) / "scores")
+    s = score(args.dataset, variants, out, ScoreConfig(detector=det), progress=not args.quiet)
+    print(s["table"])
+    print(f"\nwrote {out}/summary.json, summary.md, <variant>.jsonl and plots/")
+    return 0
+
+
+def cmd_detect(args) -> int:
+    import numpy as np
+
+    from .detector.pipeline import DetectorConfig, TagDetector, parse_variant
+    from .render.imageio import read_exr, read_png, write_png
+    from .render.sensor import srgb_encode
+    from .scenes import tags as _tags
+
+    path = Path(args.image)
+    v = parse_variant(args.variant)
+    if path.suffix.lower() == ".exr":
+        linear = read_exr(path)
+        scale = float(np.percentile(linear, 99.5)) or 1.0
+        srgb = np.round(srgb_encode(linear / scale) * 255).astype(np.uint8)
+    else:
+        srgb = read_png(path)
+        if srgb.ndim == 2:
+            srgb = np.repeat(srgb[..., None], 3, axis=2)
+        if srgb.dtype == np.uint16:  # a 16-bit PNG is taken as LINEAR counts (raw camera output)
+            linear = srgb.astype(np.float32)
+            srgb = np.round(srgb_encode(linear / 65535.0) * 255).astype(np.uint8)
+        else:
+            srgb = srgb[..., :3]
+            # An 8-bit image is sRGB-encoded: undo the transfer function for the invariant.
+            x = srgb.astype(np.float32) / 255.0
+            linear = np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
+    H, W = srgb.shape[:2]
+    if args.K:
+        try:
+            fx, fy, cx, cy = (float(t) for t in args.K.split(","))
+        except ValueError:
+            raise ConfigError("--K", f"expected fx,fy,cx,cy, got {args.K!r}") from None
+        K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
+    else:
+        fx = (W / 2) / np.tan(np.radians(args.fov_deg) / 2)
+        K = np.array([[fx, 0, W / 2 - 0.5], [0, fx, H / 2 - 0.5], [0, 0, 1.0]])
+    ids = [int(t) for t in args.ids.split(",")] if args.ids else list(range(_tags.family_layout(args.family).ncodes))
+    if args.tag_size is not None and not args.tag_size > 0:
+        raise ConfigError("--tag-size", f"must be > 0, got {args.tag_size}")
+    if args.variant != "gray" and ("window" in args.variant or "resize" in args.variant):
+        print("note: window/resize need a previous frame; on a single image they search the full frame", file=sys.stderr)
+    targets = {(args.family, i): (args.tag_size, 0) for i in ids}
+    det = TagDetector(v, DetectorConfig(backend=args.backend, quad_decimate=args.quad_decimate, alpha=args.alpha),
+                      K, targets=targets)
+    fd = det.process(srgb8=srgb, linear=linear)
+    dets = [d for d in fd.detections if d.tag_id in ids]
+    rows = [{"family": d.family, "id": d.tag_id, "corners_px": d.corners_px.tolist(), "hamming": d.hamming,
+             "margin": d.margin, **({"T_CF": d.T_CF.tolist(), "distance_m": float(np.linalg.norm(d.T_CF[:3, 3]))}
+                                    if d.T_CF is not None else {})} for d in dets]
+    if args.json:
+        print(json.dumps(rows))
+    else:
+        print(f"{path}: {len(rows)} detection(s), variant {v.name}, {1e3 * fd.latency_s:.1f} ms")
+        for r in rows:
+            c = np.asarray(r["corners_px"]).mean(axis=0)
+            pose = f", {r['distance_m']:.3f} m away" if "distance_m" in r else ""
+            print(f"  {r['family']} id {r['id']}: centre ({c[0]:.1f}, {c[1]:.1f}) px, hamming {r['hamming']}, "
+                  f"margin {r['margin']:.1f}{pose}")
+    if args.overlay:
+        import cv2
+
+        over = np.ascontiguousarray(srgb[..., ::-1])
+        for d in dets:
+            pts = np.round((d.corners_px + 0.5) * 4).astype(np.int32)  # 2 fractional bits, pixel-edge origin
+            cv2.polylines(over, [pts], True, (0, 255, 0), 1, cv2.LINE_AA, shift=2)
+            c0 = tuple(int(x) for x in np.round(d.corners_px[0]))
+            cv2.circle(over, c0, 3, (0, 0, 255), -1)
+            cv2.putText(over, str(d.tag_id), tuple(int(x) for x in d.center_px), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 0, 255), 1)
+        write_png(args.overlay, over[..., ::-1])
+    return 0
+
+
 def cmd_doctor(args) -> int:
     from .render.backend import choose_variant, find_libllvm
 
@@ -134,6 +221,35 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--spp", type=int, default=None, help="override samples per pixel")
     r.add_argument("--json", action="store_true", help="print the frame's ground-truth record as JSON")
     r.set_defaults(func=cmd_render)
+
+    sc = sub.add_parser("score", help="score detector variants on a dataset",
+                        description="Run detector variants over a dataset and score them against its ground truth: "
+                                    "`alight score data/sweep --variants gray,invariant,invariant+window --out scores/sweep`.")
+    sc.add_argument("dataset", help="dataset folder (from `alight dataset`)")
+    sc.add_argument("--variants", default="gray,invariant,invariant+window,invariant+window+resize+nested",
+                    help="comma-separated variants; parts gray|invariant|window|resize|nested joined by '+'")
+    sc.add_argument("--out", help="output folder (default DATASET/scores)")
+    sc.add_argument("--backend", default="apriltag3", choices=["apriltag3", "aruco"])
+    sc.add_argument("--quad-decimate", type=float, default=2.0, help="AprilTag 3 quad_decimate (default 2)")
+    sc.add_argument("--alpha", type=float, default=None, help="invariant a (default: camera peaks, else entropy estimate)")
+    sc.add_argument("--quiet", action="store_true", help="no progress bar")
+    sc.set_defaults(func=cmd_score)
+
+    de = sub.add_parser("detect", help="detect tags in one image (PNG, JPEG or EXR)",
+                        description="Detect AprilTags in a single image from any camera and print them.")
+    de.add_argument("image")
+    de.add_argument("--variant", default="gray", help="gray or invariant (window/resize need a sequence)")
+    de.add_argument("--family", default="tag36h11", choices=["tag36h11", "tag16h5", "tagCustom48h12"])
+    de.add_argument("--ids", help="comma-separated ids to report (default: all)")
+    de.add_argument("--tag-size", type=float, help="tag size [m] (the detected square's edge): enables the pose")
+    de.add_argument("--fov-deg", type=float, default=90.0, help="horizontal field of view for the pose when --K is not given")
+    de.add_argument("--K", help="intrinsics fx,fy,cx,cy [px], OpenCV pixel-centre convention")
+    de.add_argument("--backend", default="apriltag3", choices=["apriltag3", "aruco"])
+    de.add_argument("--quad-decimate", type=float, default=2.0)
+    de.add_argument("--alpha", type=float, default=None, help="invariant a (default: entropy estimate on this image)")
+    de.add_argument("--json", action="store_true", help="print the detections as a JSON list")
+    de.add_argument("--overlay", help="write the image with the detections drawn to this PNG")
+    de.set_defaults(func=cmd_detect)
 
     doc = sub.add_parser("doctor", help="which Mitsuba variant alight uses and why",
                          description="Print the Mitsuba variant alight will use, why, and the libraries found.")

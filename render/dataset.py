@@ -240,7 +240,10 @@ def dataset_meta(cfg: DatasetConfig, seqs: list[Sequence]) -> dict:
         "config": _config.to_dict(cfg),
         "camera": {"width_px": cfg.camera.width_px, "height_px": cfg.camera.height_px, "fov_deg": cfg.camera.fov_deg,
                    "K": intrinsics(cfg.camera).tolist(), "pixel_convention": "opencv: integer coordinates are pixel centres",
-                   "model": "ideal: fixed exposure, 8-bit sRGB, no noise, no distortion"},
+                   "model": "ideal: fixed exposure, 8-bit sRGB, no noise, no distortion",
+                   # The RGB renderer has no spectral channel sensitivities, so no peak
+                   # wavelengths: detectors estimate the invariant's a from the images.
+                   "channel_peaks_nm": None},
         "variant": choose_variant(cfg.render.variant).variant,
         "frames": sum(s.n_frames for s in seqs),
         "sequences": [{"index": s.index, "first_frame": s.first_frame, "n_frames": s.n_frames,

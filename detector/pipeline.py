@@ -1,0 +1,201 @@
+"""Composable detector variants: ``gray``, ``invariant``, ``window``, ``resize``, ``nested``.
+
+A variant name joins its parts with ``+`` (``invariant+window+resize+nested``);
+``gray`` is the baseline (the delivered 8-bit image converted to grey, full frame).
+Parts:
+
+- ``invariant``: detect on the illumination-invariant image of the LINEAR RGB image
+  (``detector.invariant``), with ``a`` from the camera's peak wavelengths when known,
+  else estimated by entropy minimisation on the first frame of each sequence.
+- ``window``: crop to the ROI around the last detection (``detector.window``, the
+  paper's eqs. 1-6); fall back to the full frame when the tag is lost.
+- ``resize``: downscale by the last detection's distance (1, 1/2, 1/4).
+- ``nested``: a pad of several tags: when more than one is seen use the innermost (as
+  the paper's library happened to), pose from whichever is seen; all are reported.
+
+``TagDetector`` is stateful per sequence (window, resize); call :meth:`reset` between
+sequences.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..config import param
+from ..scenes import tags as _tags
+from .invariant import InvariantTransform, alpha_by_entropy, invariant_to_u8
+from .types import Detection
+from .window import ROI, ResizeConfig, WindowConfig, resize_factor, roi_from_detection, scale_K
+
+PARTS = ("gray", "invariant", "window", "resize", "nested")
+
+
+@dataclass(frozen=True)
+class Variant:
+    invariant: bool = False
+    window: bool = False
+    resize: bool = False
+    nested: bool = False
+
+    @property
+    def name(self) -> str:
+        parts = [p for p in PARTS[1:] if getattr(self, p)]
+        return "+".join(parts) if parts else "gray"
+
+
+def parse_variant(name: str) -> Variant:
+    """``"invariant+window"`` -> Variant; ValueError naming the bad part otherwise."""
+    parts = [p.strip() for p in name.split("+") if p.strip()]
+    if not parts:
+        raise ValueError("empty detector variant name")
+    bad = [p for p in parts if p not in PARTS]
+    if bad:
+        raise ValueError(f"unknown detector variant part {bad[0]!r} in {name!r} (parts: {', '.join(PARTS)}, joined by '+')")
+    if "gray" in parts and len(parts) > 1:
+        raise ValueError(f"'gray' is the plain baseline and combines with nothing (got {name!r}); "
+                         f"use e.g. 'window' for a windowed grey detector")
+    return Variant(**{p: True for p in parts if p != "gray"})
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    backend: str = param("apriltag3", choices=("apriltag3", "aruco"), doc="detector backend")
+    quad_decimate: float = param(2.0, ge=1.0, le=16.0, doc="AprilTag 3 quad decimation (the benchmark baseline uses 2)")
+    alpha: float | None = param(None, ge=0.0, le=1.0, doc="invariant's a; None: from camera peaks, else entropy estimate")
+    window: WindowConfig = field(default_factory=WindowConfig)
+    resize: ResizeConfig = field(default_factory=ResizeConfig)
+
+
+@dataclass(frozen=True, eq=False)
+class FrameDetections:
+    """What a detector variant found in one frame.
+
+    ``detections``: every accepted detection (full-image pixel coordinates);
+    ``chosen``: the one used for the target (innermost pad tag seen with ``nested``,
+    else the first pad tag found), or None; ``roi``: the window searched (None: full
+    frame); ``scale``: resize factor used; ``latency_s``: wall time of transform +
+    detection + pose."""
+
+    detections: tuple[Detection, ...]
+    chosen: Detection | None
+    roi: ROI | None
+    scale: float
+    latency_s: float
+    alpha: float | None
+
+
+def _gray_from_srgb8(rgb8: np.ndarray) -> np.ndarray:
+    import cv2
+
+    if rgb8.ndim == 2:
+        return rgb8
+    return cv2.cvtColor(np.ascontiguousarray(rgb8[..., :3]), cv2.COLOR_RGB2GRAY)
+
+
+class TagDetector:
+    """One variant's detector over a sequence of frames.
+
+    ``K`` (3, 3): intrinsics of the full image; ``pad``: the landing pad's tags (sizes
+    for pose, ids to keep); ``alpha``: invariant's a (None -> estimated on the first frame).
+    """
+
+    def __init__(self, variant: Variant | str, cfg: DetectorConfig, K: np.ndarray, pad: _tags.PadDesign | None = None,
+                 alpha: float | None = None, targets: dict[tuple[str, int], tuple[float | None, int]] | None = None):
+        """``pad``: the landing pad (ids, sizes, nesting levels); or ``targets``: a map
+        (family, id) -> (size [m] or None for no pose, nesting level) for loose tags."""
+        from .backends import make_backend
+
+        self.variant = parse_variant(variant) if isinstance(variant, str) else variant
+        self.cfg = cfg
+        self.K = np.asarray(K, dtype=float)
+        if (pad is None) == (targets is None):
+            raise ValueError("TagDetector: give exactly one of pad or targets")
+        if pad is not None:
+            targets = {(t.family, t.tag_id): (t.size, i) for i, t in enumerate(pad.tags)}
+        families = tuple(dict.fromkeys(f for f, _ in targets))
+        overrides = {"families": families}
+        if cfg.backend == "apriltag3":
+            overrides["quad_decimate"] = cfg.quad_decimate
+        self.backend = make_backend(cfg.backend, **overrides)
+        self.sizes = {k: size for k, (size, _) in targets.items() if size is not None}
+        self.levels = {k: level for k, (_, level) in targets.items()}
+        self._alpha_given = alpha if alpha is not None else cfg.alpha
+        self.reset()
+
+    def reset(self) -> None:
+        self.alpha = self._alpha_given
+        self._transform = InvariantTransform(self.alpha) if self.alpha is not None else None
+        self._last: Detection | None = None
+
+    def _source(self, srgb8: np.ndarray | None, linear: np.ndarray | None) -> np.ndarray:
+        if self.variant.invariant:
+            if linear is None:
+                raise ValueError("the invariant variant needs the linear RGB image (EXR or 16-bit linear PNG)")
+            if linear.ndim != 3 or linear.shape[2] != 3:
+                raise ValueError(f"the invariant variant needs a 3-channel linear RGB image, got shape {linear.shape}")
+            return linear
+        if srgb8 is None:
+            raise ValueError("the gray variant needs the delivered 8-bit image (PNG)")
+        return srgb8
+
+    def _to_detector_image(self, src: np.ndarray) -> np.ndarray:
+        if self.variant.invariant:
+            if self._transform is None:  # unknown camera: estimate a on this sequence's first frame
+                self.alpha = alpha_by_entropy(src)
+                self._transform = InvariantTransform(self.alpha)
+            return invariant_to_u8(self._transform(src))
+        return _gray_from_srgb8(src)
+
+    def process(self, srgb8: np.ndarray | None = None, linear: np.ndarray | None = None) -> FrameDetections:
+        """Detect in one frame (``srgb8`` (H, W, 3) uint8 and/or ``linear`` (H, W, 3) float)."""
+        import cv2
+
+        t0 = time.perf_counter()
+        src = self._source(srgb8, linear)
+        H, W = src.shape[:2]
+        roi = None
+        K = self.K
+        last = self._last
+        if self.variant.window and last is not None and last.T_CF is not None:
+            side = self.sizes[(last.family, last.tag_id)]  # a pose implies a known size
+            roi = roi_from_detection(last.T_CF[:3, 3], side, self.K, W, H, self.cfg.window)
+        if roi is not None:  # crop BEFORE any per-pixel work: the transform runs on the ROI only
+            src = src[roi.v0:roi.v1, roi.u0:roi.u1]
+            K = K.copy()
+            K[0, 2] -= roi.u0
+            K[1, 2] -= roi.v0
+        img = self._to_detector_image(src)
+        s = 1.0
+        if self.variant.resize and last is not None and last.T_CF is not None:
+            s = resize_factor(float(np.linalg.norm(last.T_CF[:3, 3])), self.cfg.resize)
+        if s != 1.0:
+            h, w = img.shape[:2]
+            img = cv2.resize(img, (max(1, int(round(w * s))), max(1, int(round(h * s)))), interpolation=cv2.INTER_AREA)
+            K = scale_K(K, s)
+        dets = self.backend.detect(np.ascontiguousarray(img), K=K, tag_sizes=self.sizes)
+        # Back to full-image pixel coordinates: undo the resize, then the crop.
+        out = []
+        off = np.array([roi.u0, roi.v0], dtype=float) if roi is not None else np.zeros(2)
+        for d in dets:
+            if (d.family, d.tag_id) not in self.levels:
+                out.append(d)  # kept for scoring as a false detection
+                continue
+            c = (d.corners_px + 0.5) / s - 0.5 + off
+            m = (d.center_px + 0.5) / s - 0.5 + off
+            out.append(Detection(d.family, d.tag_id, c, m, d.hamming, d.margin, d.T_CF))
+        ours = [d for d in out if (d.family, d.tag_id) in self.levels]
+        chosen = None
+        if ours:
+            if self.variant.nested:
+                chosen = max(ours, key=lambda d: self.levels[(d.family, d.tag_id)])
+            else:
+                # Without 'nested' the target is the pad's outermost tag only (inner
+                # tags the backend happens to decode are still reported).
+                outer = [d for d in ours if self.levels[(d.family, d.tag_id)] == 0]
+                chosen = outer[0] if outer else None
+        # A window needs a pose: keep the last detection with one; forget it when lost.
+        self._last = chosen if chosen is not None and chosen.T_CF is not None else None
+        return FrameDetections(tuple(out), chosen, roi, s, time.perf_counter() - t0, self.alpha)
