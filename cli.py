@@ -173,6 +173,39 @@ def cmd_detect(args) -> int:
     return 0
 
 
+def cmd_land(args) -> int:
+    import dataclasses
+
+    from .eval.land import format_metrics, load_scenario, run_landing
+
+    cfg = load_scenario(None if args.config else args.scenario, args.config)
+    changes = {}
+    if args.camera:
+        changes["camera_mode"] = args.camera
+    if args.variant:
+        changes["variant"] = args.variant
+    if args.seed is not None:
+        changes["seed"] = args.seed
+    if changes:
+        try:
+            cfg = dataclasses.replace(cfg, **changes)
+        except ValueError as e:
+            raise ConfigError("--variant" if "variant" in str(e) else "", str(e)) from e
+    out = args.out or f"runs/{cfg.name}"
+    try:
+        m = run_landing(cfg, out, video=args.video, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"interrupted: the partial run is in {out} (metrics.json says status 'interrupted')", file=sys.stderr)
+        raise
+    print(format_metrics(m))
+    video = [p.name for p in (Path(out) / "camera.mp4", Path(out) / "camera.png") if p.exists()]
+    if args.video and not video:
+        print("note: --video records rendered frames; a geometric run has none", file=sys.stderr)
+    print(f"wrote {out}/metrics.json, trajectory.csv, detections.jsonl, top_view.png, altitude_distance.png, "
+          f"estimate_vs_truth.png{''.join(', ' + v for v in video)}")
+    return 0 if m["landed"] else 1
+
+
 def cmd_doctor(args) -> int:
     from .render.backend import choose_variant, find_libllvm
 
@@ -250,6 +283,22 @@ def build_parser() -> argparse.ArgumentParser:
     de.add_argument("--json", action="store_true", help="print the detections as a JSON list")
     de.add_argument("--overlay", help="write the image with the detections drawn to this PNG")
     de.set_defaults(func=cmd_detect)
+
+    la = sub.add_parser("land", help="fly a closed-loop landing with Mitsuba in the loop",
+                        description="Closed loop: every camera frame rendered by Mitsuba from the true state, detected, "
+                                    "estimated by the EKF; the planner and controllers fly the quadrotor onto the moving "
+                                    "platform. `alight land --scenario default --out runs/demo`. Exit status 0 if it "
+                                    "landed, 1 if not.")
+    la.add_argument("--scenario", default="default", help="built-in scenario (presets/land-*.toml): default, fast-geometric")
+    la.add_argument("--config", help="scenario TOML file instead of --scenario")
+    la.add_argument("--out", help="run folder (default runs/<scenario>)")
+    la.add_argument("--camera", choices=["rendered", "geometric"],
+                    help="'geometric': projected corners with noise instead of rendering (fast; never the default)")
+    la.add_argument("--variant", help="detector variant (default: the scenario's, invariant+window)")
+    la.add_argument("--seed", type=int, help="run seed (default: the scenario's)")
+    la.add_argument("--video", action="store_true", help="write the camera view with detections as camera.mp4")
+    la.add_argument("--quiet", action="store_true", help="no progress bar")
+    la.set_defaults(func=cmd_land)
 
     doc = sub.add_parser("doctor", help="which Mitsuba variant alight uses and why",
                          description="Print the Mitsuba variant alight will use, why, and the libraries found.")

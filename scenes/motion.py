@@ -90,3 +90,16 @@ def trajectory(cfg: MotionConfig, times: np.ndarray, substep: float = 1e-3) -> l
         v, w = inputs(cfg, float(tk))
         out.append(PlatformState(float(tk), x, y, math.atan2(math.sin(th), math.cos(th)), v, w))
     return out
+
+
+def advance(cfg: MotionConfig, s: PlatformState, dt: float, substep: float = 1e-3) -> PlatformState:
+    """The platform state ``dt`` [s] after ``s`` (same integration as :func:`trajectory`)."""
+    x, y, th, t = s.x, s.y, s.theta, s.t
+    t_end = s.t + dt
+    while t < t_end - 1e-12:
+        h = min(substep, t_end - t)
+        v, w = inputs(cfg, t + 0.5 * h)
+        x, y, th = _arc_step(x, y, th, v, w, h)
+        t += h
+    v, w = inputs(cfg, t_end)
+    return PlatformState(t_end, x, y, math.atan2(math.sin(th), math.cos(th)), v, w)

@@ -1,0 +1,137 @@
+"""Landing controller: follow a planned descent relative to the moving target.
+
+The plan (:mod:`alight.control.planner`) is target-relative: at time t it gives the
+quadrotor's offset from the tag ``(x, z)`` along the platform's heading and up, its
+relative velocity ``(xdot, zdot)`` and its acceleration ``(xddot, zddot)`` in the
+moving frame L. The reference in W is formed from the *current* target state
+(estimate or truth), so a target that speeds up, slows down or turns drags the
+reference with it::
+
+    p_ref = p_tag + x e_x + z e_z              e_x: target heading, e_z: up
+    v_ref = v_tag + xdot e_x + zdot e_z         (lateral offset and velocity: 0)
+    a_ff  = xddot e_x + zddot e_z + a_tag      a_tag: the target's centripetal v omega e_y
+
+and a position PID (:class:`alight.control.pid.PositionController`) corrects the
+error ``p_ref - p`` around the feed-forward ``a_ff`` (the plan's thrust and pitch,
+rotated into W by the platform heading: the thrust vector ``a_ff + g e_z + D v``
+equals the plan's ``a_z [sin theta e_x + cos theta e_z]`` when the model holds).
+Yaw follows the target heading. After the plan's end the reference keeps
+descending at ``final_descent_speed`` relative to the deck until touchdown, so a
+plan that ends just above the deck still lands.
+
+:func:`landing_request` builds the planning problem from the current state.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..config import _check_range, param
+from ..scenes.plant import AttitudeCommand
+from .pid import PositionController, PositionControllerConfig, TargetState
+from .planner import LandingFrame, Plan, PlannerConfig, PlanRequest, PlanSample, horizon_for, plan_sample
+
+__all__ = [
+    "LandingConfig",
+    "LandingReference",
+    "landing_frame",
+    "landing_request",
+    "landing_reference",
+    "LandingController",
+]
+
+
+@dataclass(frozen=True)
+class LandingConfig:
+    """Landing-controller settings (chosen here; the paper gives no numbers)."""
+
+    position: PositionControllerConfig = field(default_factory=PositionControllerConfig)
+    max_tilt_deg: float = param(60.0, gt=0.0, lt=90.0,
+                                doc="[deg] tilt limit while landing: the plan's 60 deg pitch bound, so the "
+                                    "feed-forward is never cut")
+    end_height: float = param(0.0, ge=-1.0, le=10.0,
+                              doc="[m] planned end height of the body origin above the deck top: 0 aims the "
+                                  "body at the deck, so the gear (0.2 m below it) touches shortly before the "
+                                  "plan ends, while still descending slowly")
+    final_descent_speed: float = param(0.3, gt=0.0, le=2.0,
+                                       doc="[m/s] descent relative to the deck after the plan ends")
+
+    def __post_init__(self):
+        for f in self.__dataclass_fields__.values():
+            _check_range(f.name, getattr(self, f.name), f.metadata)
+
+
+@dataclass(frozen=True, eq=False)
+class LandingReference:
+    """Reference at one time: ``p_W`` [m], ``v_W`` [m/s], ``a_ff_W`` [m/s^2] (3,) in W;
+    the plan sample it came from; ``phase`` "plan" or "final" (after the plan)."""
+
+    p_W: np.ndarray
+    v_W: np.ndarray
+    a_ff_W: np.ndarray
+    sample: PlanSample
+    phase: str
+
+
+def landing_frame(t: float, target: TargetState) -> LandingFrame:
+    """Frame L anchored at the target at time ``t`` [s] (origin the tag centre)."""
+    return LandingFrame(float(t), tuple(float(x) for x in target.p_W), float(target.theta), float(target.v))
+
+
+def landing_request(t: float, p_W, v_W, target: TargetState, cfg: LandingConfig = LandingConfig(),
+                    planner_cfg: PlannerConfig = PlannerConfig(), horizon: float | None = None) -> PlanRequest:
+    """The planning problem from the quadrotor at ``p_W``, ``v_W`` (3,) [m, m/s] in W
+    at time ``t`` [s] to the deck: end ``[0, 0, end_height, 0]`` (tag centre, zero
+    relative velocity); ``horizon`` [s] defaults to :func:`horizon_for`."""
+    frame = landing_frame(t, target)
+    start = frame.state_from_W(t, p_W, v_W)
+    end = np.array([0.0, 0.0, cfg.end_height, 0.0])
+    T = horizon_for(start, end, planner_cfg) if horizon is None else float(horizon)
+    return PlanRequest(start=start, end=end, horizon=T, v_platform=float(target.v), t0=float(t))
+
+
+def landing_reference(plan: Plan, t: float, target: TargetState,
+                      cfg: LandingConfig = LandingConfig()) -> LandingReference:
+    """Reference in W at time ``t`` [s] from ``plan`` and the current ``target`` (module doc)."""
+    s = plan_sample(plan, t)
+    phase = "plan"
+    if t >= plan.t_end:
+        phase = "final"
+        dz = cfg.final_descent_speed * (t - plan.t_end)
+        s = PlanSample(s.x, 0.0, s.z - dz, -cfg.final_descent_speed, s.a_z, s.theta, 0.0, 0.0)
+    ex, ez = target.e_x, np.array([0.0, 0.0, 1.0])
+    p = target.p_W + s.x * ex + s.z * ez
+    v = target.v_W + s.xdot * ex + s.zdot * ez
+    a = s.xddot * ex + s.zddot * ez + target.a_W
+    return LandingReference(p, v, a, s, phase)
+
+
+class LandingController:
+    """Follows a plan with PID correction; holds the PID state across re-plans.
+
+    ``update(t, dt, p_W, v_W, target)`` returns ``(command, reference, error_W)``
+    where ``error_W = p_ref - p`` (3,) [m] is what the mission's abort check uses.
+    """
+
+    def __init__(self, plan: Plan, cfg: LandingConfig = LandingConfig()):
+        if not plan.success:
+            raise ValueError(f"LandingController: the plan failed ({plan.reason}); keep tracking instead")
+        self.cfg = cfg
+        self.plan = plan
+        self._pc = PositionController(cfg.position)
+
+    def set_plan(self, plan: Plan) -> None:
+        """Switch to a re-plan; a failed plan raises ValueError and the current one is kept."""
+        if not plan.success:
+            raise ValueError(f"LandingController.set_plan: the plan failed ({plan.reason})")
+        self.plan = plan
+
+    def update(self, t: float, dt: float, p_W, v_W,
+               target: TargetState) -> tuple[AttitudeCommand, LandingReference, np.ndarray]:
+        ref = landing_reference(self.plan, t, target, self.cfg)
+        cmd, _ = self._pc.update(dt, p_W, v_W, ref.p_W, ref.v_W, ref.a_ff_W, yaw=target.theta,
+                                 max_tilt=math.radians(self.cfg.max_tilt_deg))
+        return cmd, ref, ref.p_W - np.asarray(p_W, dtype=float)

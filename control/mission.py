@@ -1,0 +1,178 @@
+"""Mission state machine: discover -> track -> land -> touchdown, with recovery.
+
+Modes
+    ``discover``  search/hover until the target has been seen continuously for
+                  ``discovery_time_s`` (authors: 1 s) with an estimate available.
+    ``track``     follow the target (PID); after ``tracking_time_s`` (authors: 5 s)
+                  in this mode, with the estimate available and the tracking error
+                  at most ``land_start_error_m``, start landing.
+    ``land``      follow the landing plan; a tracking error above
+                  ``abort_error_m`` aborts and goes around (back to ``track``, which
+                  climbs to the tracking height and restarts its timer).
+    ``recover``   climb to ``recovery_altitude_m`` above the (last known) deck, then
+                  search again (``discover``).
+    ``touchdown`` contact reported (terminal; success or failure is the plant's
+                  classification).
+
+    From ``track`` or ``land`` the target is lost after ``lost_timeout_s``
+    (authors: 1 s) without a detection, or when the estimate is dropped, and the
+    mission recovers. A touchdown flag ends any airborne mode.
+
+"Seen continuously" means a run of detections with no gap longer than
+``detection_gap_s`` (a camera delivers frames, not a continuum); its length is the
+span from its first to its last detection.
+
+:func:`mission_step` is the pure transition function; every transition returns a
+reason string, and :class:`Mission` keeps the log.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+from ..config import _check_range, param
+
+__all__ = ["MODES", "MissionConfig", "MissionInput", "MissionState", "Transition", "mission_step", "Mission"]
+
+MODES = ("discover", "track", "land", "recover", "touchdown")
+_EPS = 1e-9   # [s] timer comparisons tolerate float time stamps (1.55 + 1.0 != 2.55 in binary)
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """Timers and bounds; the three timers are the authors'."""
+
+    discovery_time_s: float = param(1.0, ge=0.0, le=60.0,
+                                    doc="[s] target seen continuously this long before tracking (authors: 1 s)")
+    tracking_time_s: float = param(5.0, ge=0.0, le=600.0, doc="[s] tracking before landing (authors: 5 s)")
+    lost_timeout_s: float = param(1.0, gt=0.0, le=60.0, doc="[s] no detection this long: target lost (authors: 1 s)")
+    detection_gap_s: float = param(0.25, gt=0.0, le=10.0,
+                                   doc="[s] longest gap between detections that still counts as continuous "
+                                       "(chosen: a few frames at 10-20 Hz)")
+    land_start_error_m: float = param(0.5, gt=0.0,
+                                      doc="[m] tracking error at most this to start landing (chosen)")
+    abort_error_m: float = param(1.0, gt=0.0,
+                                 doc="[m] landing error above this aborts and goes around (chosen: the 1 m "
+                                     "trajectory threshold of the authors' landing controller)")
+    recovery_altitude_m: float = param(6.0, gt=0.0, le=200.0,
+                                       doc="[m] climb to this height above the deck to search again (chosen)")
+    altitude_tol_m: float = param(0.3, gt=0.0, doc="[m] recovery altitude counts as reached within this")
+
+    def __post_init__(self):
+        for f in self.__dataclass_fields__.values():
+            _check_range(f.name, getattr(self, f.name), f.metadata)
+
+
+@dataclass(frozen=True)
+class MissionInput:
+    """What the mission sees at time ``t`` [s]: a detection this step; whether a
+    target estimate is available; the position error [m] between the quadrotor and
+    its reference (tracking or landing; NaN when unknown); the altitude [m] of the
+    body above the deck top (last known deck height while the target is lost);
+    whether touchdown was detected."""
+
+    t: float
+    has_detection: bool
+    estimate_ok: bool
+    position_error: float = math.nan
+    altitude: float = math.nan
+    touchdown: bool = False
+
+
+@dataclass(frozen=True)
+class MissionState:
+    """Mode, when it was entered [s], and the current detection run: its start
+    ``seen_since`` and the last detection ``last_seen`` [s] (None: none yet)."""
+
+    mode: str = "discover"
+    mode_since: float = 0.0
+    seen_since: float | None = None
+    last_seen: float | None = None
+
+    def __post_init__(self):
+        if self.mode not in MODES:
+            raise ValueError(f"MissionState.mode: {self.mode!r} is not one of {list(MODES)}")
+
+
+@dataclass(frozen=True)
+class Transition:
+    """A logged mode change at time ``t`` [s]."""
+
+    t: float
+    from_mode: str
+    to_mode: str
+    reason: str
+
+
+def _enter(state: MissionState, mode: str, t: float) -> MissionState:
+    return replace(state, mode=mode, mode_since=t)
+
+
+def mission_step(state: MissionState, inp: MissionInput,
+                 cfg: MissionConfig = MissionConfig()) -> tuple[MissionState, str]:
+    """Transition function: ``(new_state, reason)``; ``reason`` is "" when the mode stays."""
+    t = float(inp.t)
+    # Detection run bookkeeping (every mode).
+    seen_since, last_seen = state.seen_since, state.last_seen
+    if inp.has_detection:
+        if last_seen is None or t - last_seen > cfg.detection_gap_s + _EPS:
+            seen_since = t
+        last_seen = t
+    elif last_seen is not None and t - last_seen > cfg.detection_gap_s + _EPS:
+        seen_since = None
+    s = replace(state, seen_since=seen_since, last_seen=last_seen)
+    mode = s.mode
+    if mode == "touchdown":
+        return s, ""
+    if inp.touchdown:
+        return _enter(s, "touchdown", t), f"touchdown detected in {mode}"
+    if mode == "discover":
+        run = 0.0 if seen_since is None else last_seen - seen_since   # span of the detections
+        if run >= cfg.discovery_time_s - _EPS and inp.estimate_ok:
+            return _enter(s, "track", t), f"target seen continuously for {run:.2f} s (>= {cfg.discovery_time_s:.2f} s)"
+        return s, ""
+    if mode in ("track", "land"):
+        unseen = math.inf if last_seen is None else t - last_seen
+        if unseen > cfg.lost_timeout_s + _EPS:
+            return _enter(s, "recover", t), (f"target lost: no detection for {unseen:.2f} s "
+                                             f"(> {cfg.lost_timeout_s:.2f} s) in {mode}")
+        if not inp.estimate_ok:
+            return _enter(s, "recover", t), f"target estimate dropped in {mode}"
+        err = inp.position_error
+        if mode == "track":
+            tracked = t - s.mode_since
+            if tracked >= cfg.tracking_time_s - _EPS:
+                if math.isfinite(err) and err <= cfg.land_start_error_m:
+                    return _enter(s, "land", t), (f"tracked for {tracked:.2f} s (>= {cfg.tracking_time_s:.2f} s), "
+                                                  f"error {err:.2f} m <= {cfg.land_start_error_m:.2f} m")
+            return s, ""
+        if math.isfinite(err) and err > cfg.abort_error_m:
+            return _enter(s, "track", t), f"abort landing: error {err:.2f} m > {cfg.abort_error_m:.2f} m, go around"
+        return s, ""
+    # recover
+    if math.isfinite(inp.altitude) and inp.altitude >= cfg.recovery_altitude_m - cfg.altitude_tol_m:
+        return _enter(s, "discover", t), (f"recovery altitude reached ({inp.altitude:.2f} m >= "
+                                          f"{cfg.recovery_altitude_m - cfg.altitude_tol_m:.2f} m), searching")
+    return s, ""
+
+
+class Mission:
+    """:func:`mission_step` with its state and a transition log."""
+
+    def __init__(self, cfg: MissionConfig = MissionConfig(), t0: float = 0.0, mode: str = "discover"):
+        self.cfg = cfg
+        self.state = MissionState(mode=mode, mode_since=t0)
+        self.log: list[Transition] = []
+
+    @property
+    def mode(self) -> str:
+        return self.state.mode
+
+    def update(self, inp: MissionInput) -> str:
+        """Advance with ``inp``; returns the (possibly new) mode."""
+        old = self.state.mode
+        self.state, reason = mission_step(self.state, inp, self.cfg)
+        if reason:
+            self.log.append(Transition(float(inp.t), old, self.state.mode, reason))
+        return self.state.mode

@@ -1,0 +1,311 @@
+"""PID position control and the acceleration -> attitude-and-thrust conversion.
+
+PID (:func:`pid_step`, pure; vectorised over axes)
+    ``u = kp e + ki I + kd (r_ff - dy_f/dt) + ff``, clamped to ``[out_min, out_max]``,
+    where ``e`` is the error, ``y`` the measurement and ``r_ff`` a feed-forward of
+    the reference's rate (the target's velocity: the paper's eq. 30, so the D
+    term acts on ``v_target - v`` without differentiating a jumping reference).
+
+    * Derivative on a filtered measurement: ``y_f`` follows ``y`` through a
+      first-order low-pass of time constant ``tau_d``, discretised exactly for a
+      held input, ``y_f += (1 - exp(-dt / tau_d)) (y - y_f)``; the derivative is
+      ``(y_f[k] - y_f[k-1]) / dt``. The first call only initialises ``y_f = y``
+      (no derivative kick). ``tau_d = 0`` differentiates the raw measurement.
+    * Anti-windup, three ways: conditional integration (the integral is frozen on
+      a step where the unclamped output is beyond a limit and the error would push
+      it further), integral separation (frozen while ``|e| > i_band``) and clamping
+      of the integral term ``|ki I| <= i_limit``.
+
+Position controller (:class:`PositionController`, thin state around the PID)
+    Acceleration command in W: ``a = PID(p_ref - p) + a_ff`` with the reference's
+    velocity as rate feed-forward (the PID's output limits bound the correction,
+    not the feed-forward), x and y sharing the horizontal gains and z its
+    own. :func:`attitude_from_acceleration` turns an acceleration into the plant's
+    :class:`~alight.scenes.plant.AttitudeCommand`: thrust vector ``t = a + g e_z +
+    D v`` (gravity and the known linear drag compensated), thrust along the body z
+    axis, yaw from the target's heading (the construction of
+    :func:`alight.scenes.quadrotor.attitude_from_acceleration`), with the tilt and
+    thrust limited.
+
+Gains are chosen and tuned here (the paper gives no numbers), the same on every
+axis: ``kp = 3, kd = 3, ki = 1`` places the poles of ``s^3 + kd s^2 + kp s + ki``
+near the triple pole at -1 rad/s (with the plant's 0.1 s attitude lag: -5.4,
+-3.1, -0.75 +- 0.2j), integral separation ``i_band = 0.6 m`` (so a transient does
+not wind up, while a 3 m/s crosswind's 1.5 m/s^2 drag, 0.5 m of P error, is still
+integrated away), ``|ki I| <= 3 m/s^2``, correction limits +-8 m/s^2 horizontally
+and -6..+8 m/s^2 vertically. Tuned on a 5 m/s target from a 1.2 m initial error:
+0.11 m after 5 s, 2 cm after 8 s, < 1 mm after 13 s, with or without a 3 m/s
+crosswind (a softer kp = 1.5, kd = 2.2, ki = 0.15 left 7 cm after 10 s, and 1 m in
+the crosswind).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..config import _check_range, param
+from ..scenes.plant import AttitudeCommand
+
+__all__ = [
+    "PIDGains",
+    "HorizontalGains",
+    "VerticalGains",
+    "PIDState",
+    "pid_init",
+    "pid_step",
+    "TargetState",
+    "PositionControllerConfig",
+    "PositionController",
+    "attitude_from_acceleration",
+]
+
+
+def _validate(obj) -> None:
+    for f in obj.__dataclass_fields__.values():
+        _check_range(f.name, getattr(obj, f.name), f.metadata)
+
+
+@dataclass(frozen=True)
+class PIDGains:
+    """Gains and limits of one PID (applied to every axis it runs on)."""
+
+    kp: float = param(1.0, ge=0.0, doc="proportional gain [output / error]")
+    ki: float = param(0.0, ge=0.0, doc="integral gain [output / (error s)]")
+    kd: float = param(0.0, ge=0.0, doc="derivative gain [output / (error / s)]")
+    tau_d: float = param(0.05, ge=0.0, le=10.0, doc="[s] time constant of the measurement filter of the D term")
+    i_limit: float | None = param(None, ge=0.0, doc="largest |ki * integral| [output units]; None: unlimited")
+    i_band: float | None = param(None, gt=0.0, doc="integrate only while |error| <= i_band [error units] "
+                                                   "(integral separation: a large transient error does not "
+                                                   "wind up); None: always")
+    out_min: float | None = param(None, doc="lower output limit; None: none")
+    out_max: float | None = param(None, doc="upper output limit; None: none")
+
+    def __post_init__(self):
+        _validate(self)
+        if self.out_min is not None and self.out_max is not None and self.out_min >= self.out_max:
+            raise ValueError(f"out_min ({self.out_min}) must be below out_max ({self.out_max})")
+
+
+@dataclass(frozen=True, eq=False)
+class PIDState:
+    """PID memory per axis: ``integral`` (n,) of the error [error s], ``y_f`` (n,)
+    filtered measurement, ``initialized`` (False until the first step)."""
+
+    integral: np.ndarray
+    y_f: np.ndarray
+    initialized: bool = False
+
+
+def pid_init(n: int) -> PIDState:
+    """Fresh state for ``n`` axes."""
+    return PIDState(np.zeros(n), np.zeros(n), False)
+
+
+def pid_step(state: PIDState, gains: PIDGains, error, measurement, dt: float, rate_ff=0.0,
+             ff=0.0) -> tuple[PIDState, np.ndarray]:
+    """One PID update (module doc). ``error``, ``measurement``, ``rate_ff``, ``ff``:
+    (n,) or scalars; ``dt`` [s] > 0. Returns ``(new_state, output (n,))``."""
+    if not (dt > 0.0 and math.isfinite(dt)):
+        raise ValueError(f"pid_step: dt must be > 0, got {dt!r}")
+    n = state.integral.size
+    e = np.broadcast_to(np.asarray(error, dtype=float), (n,))
+    y = np.broadcast_to(np.asarray(measurement, dtype=float), (n,))
+    if state.initialized:
+        alpha = 1.0 if gains.tau_d == 0.0 else -math.expm1(-dt / gains.tau_d)
+        y_f = state.y_f + alpha * (y - state.y_f)
+        dy = (y_f - state.y_f) / dt
+    else:
+        y_f = y.copy()
+        dy = np.zeros(n)
+    base = gains.kp * e + gains.kd * (np.asarray(rate_ff, dtype=float) - dy) + np.asarray(ff, dtype=float)
+    I = state.integral
+    lo = -math.inf if gains.out_min is None else gains.out_min
+    hi = math.inf if gains.out_max is None else gains.out_max
+    unclamped = base + gains.ki * I
+    # Conditional integration: freeze where the output is past a limit and the
+    # error pushes it further out.
+    freeze = ((unclamped >= hi) & (e > 0.0)) | ((unclamped <= lo) & (e < 0.0))
+    if gains.i_band is not None:
+        freeze |= np.abs(e) > gains.i_band
+    I_new = np.where(freeze, I, I + e * dt)
+    if gains.ki > 0.0 and gains.i_limit is not None:
+        lim = gains.i_limit / gains.ki
+        I_new = np.clip(I_new, -lim, lim)
+    out = np.clip(base + gains.ki * I_new, lo, hi)
+    return PIDState(I_new, y_f, True), out
+
+
+# --------------------------------------------------------------------------- target
+
+
+@dataclass(frozen=True, eq=False)
+class TargetState:
+    """The landing target as the controllers see it: tag centre ``p_W`` (3,) [m] in
+    W, heading ``theta`` [rad], forward speed ``v`` [m/s], yaw rate ``omega``
+    [rad/s], vertical speed ``v_z`` [m/s] (the EKF's state)."""
+
+    p_W: np.ndarray
+    theta: float
+    v: float
+    omega: float = 0.0
+    v_z: float = 0.0
+
+    def __post_init__(self):
+        p = np.array(self.p_W, dtype=float).reshape(3)
+        p.setflags(write=False)
+        object.__setattr__(self, "p_W", p)
+
+    @staticmethod
+    def from_estimate(est) -> "TargetState":
+        """From an :class:`alight.estimation.ekf.TargetEstimate` (or anything with
+        ``p_W, theta, v, omega, v_z``)."""
+        return TargetState(est.p_W, float(est.theta), float(est.v), float(est.omega), float(est.v_z))
+
+    @staticmethod
+    def from_platform(ps, deck_height: float) -> "TargetState":
+        """True target from a :class:`alight.scenes.motion.PlatformState` (tag at the deck top)."""
+        return TargetState((ps.x, ps.y, deck_height), float(ps.theta), float(ps.v), float(ps.omega), 0.0)
+
+    @property
+    def e_x(self) -> np.ndarray:
+        """Heading unit vector (3,) in W."""
+        return np.array([math.cos(self.theta), math.sin(self.theta), 0.0])
+
+    @property
+    def e_y(self) -> np.ndarray:
+        """Left unit vector (3,) in W."""
+        return np.array([-math.sin(self.theta), math.cos(self.theta), 0.0])
+
+    @property
+    def v_W(self) -> np.ndarray:
+        return self.v * self.e_x + np.array([0.0, 0.0, self.v_z])
+
+    @property
+    def a_W(self) -> np.ndarray:
+        """Acceleration (3,) [m/s^2] of the unicycle at constant v, omega (centripetal)."""
+        return self.v * self.omega * self.e_y
+
+    def point_W(self, offset_P) -> np.ndarray:
+        """W position of ``offset_P`` (3,) [m] given in P's axes relative to the tag."""
+        o = np.asarray(offset_P, dtype=float)
+        return self.p_W + o[0] * self.e_x + o[1] * self.e_y + np.array([0.0, 0.0, o[2]])
+
+
+# --------------------------------------------------------------------------- position control
+
+
+# Subclasses carry the tuned defaults, so a partial TOML override of one gain
+# keeps the others (a nested table is built from its annotated class).
+@dataclass(frozen=True)
+class HorizontalGains(PIDGains):
+    """Horizontal (x, y in W) position PID; output: acceleration [m/s^2] (tuning: module doc)."""
+
+    kp: float = param(3.0, ge=0.0, doc="[1/s^2] proportional gain (tuned here)")
+    ki: float = param(1.0, ge=0.0, doc="[1/s^3] integral gain (tuned here)")
+    kd: float = param(3.0, ge=0.0, doc="[1/s] derivative gain (tuned here)")
+    tau_d: float = param(0.05, ge=0.0, le=10.0, doc="[s] D-term measurement filter (5 x the 100 Hz loop period)")
+    i_limit: float | None = param(3.0, ge=0.0, doc="[m/s^2] largest integral term (a 6 m/s wind's drag)")
+    i_band: float | None = param(0.6, gt=0.0, doc="[m] integrate only within this error (module doc)")
+    out_min: float | None = param(-8.0, doc="[m/s^2] correction limit (the feed-forward is added after)")
+    out_max: float | None = param(8.0, doc="[m/s^2] correction limit")
+
+
+@dataclass(frozen=True)
+class VerticalGains(PIDGains):
+    """Vertical (z) position PID; output: acceleration [m/s^2] (tuning: module doc)."""
+
+    kp: float = param(3.0, ge=0.0, doc="[1/s^2] proportional gain (tuned here)")
+    ki: float = param(1.0, ge=0.0, doc="[1/s^3] integral gain (tuned here)")
+    kd: float = param(3.0, ge=0.0, doc="[1/s] derivative gain (tuned here)")
+    tau_d: float = param(0.05, ge=0.0, le=10.0, doc="[s] D-term measurement filter")
+    i_limit: float | None = param(3.0, ge=0.0, doc="[m/s^2] largest integral term")
+    i_band: float | None = param(0.6, gt=0.0, doc="[m] integrate only within this error")
+    out_min: float | None = param(-6.0, doc="[m/s^2] correction limit down (thrust cannot go below 0)")
+    out_max: float | None = param(8.0, doc="[m/s^2] correction limit up")
+
+
+@dataclass(frozen=True)
+class PositionControllerConfig:
+    """Position PID and the acceleration -> attitude conversion (gains: module doc)."""
+
+    xy: HorizontalGains = field(default_factory=HorizontalGains)
+    z: VerticalGains = field(default_factory=VerticalGains)
+    g: float = param(9.81, gt=0.0, doc="[m/s^2] gravity")
+    drag_xy: float = param(0.5, ge=0.0, doc="[1/s] horizontal drag compensated (= the plant's default)")
+    drag_z: float = param(0.2, ge=0.0, doc="[1/s] vertical drag compensated (= the plant's default)")
+    max_tilt_deg: float = param(35.0, gt=0.0, lt=90.0,
+                                doc="[deg] tilt limit of the commands (chosen: DJI M100's 35 deg attitude-mode "
+                                    "limit; the plan's feed-forward may use up to the plant's 60 deg)")
+    thrust_min: float = param(2.0, ge=0.0, doc="[m/s^2] least thrust commanded (keeps attitude authority)")
+    thrust_max: float = param(20.0, gt=0.0, doc="[m/s^2] most thrust commanded (the plant's limit)")
+
+    def __post_init__(self):
+        _validate(self)
+
+
+def attitude_from_acceleration(a_W, yaw: float, v_W=(0.0, 0.0, 0.0),
+                               cfg: PositionControllerConfig = PositionControllerConfig(),
+                               max_tilt: float | None = None) -> AttitudeCommand:
+    """Attitude-and-thrust command producing acceleration ``a_W`` (3,) [m/s^2] at
+    velocity ``v_W`` (3,) [m/s] (drag compensated) with heading ``yaw`` [rad].
+
+    The thrust vector ``t = a + g e_z + D v`` is kept at least ``thrust_min`` up,
+    its tilt limited to ``max_tilt`` [rad] (default ``cfg.max_tilt_deg``) keeping
+    the azimuth, and its norm to ``thrust_max``; then in the yaw frame
+    ``z = Rz(-yaw) t / |t| = [cos r sin p, -sin r, cos r cos p]`` gives
+    ``roll = -asin(z_y)``, ``pitch = atan2(z_x, z_z)``.
+    """
+    a = np.asarray(a_W, dtype=float)
+    v = np.asarray(v_W, dtype=float)
+    tx = a[0] + cfg.drag_xy * v[0]
+    ty = a[1] + cfg.drag_xy * v[1]
+    tz = max(a[2] + cfg.g + cfg.drag_z * v[2], cfg.thrust_min)
+    mt = math.radians(cfg.max_tilt_deg) if max_tilt is None else max_tilt
+    h = math.hypot(tx, ty)
+    hmax = tz * math.tan(mt)
+    if h > hmax:
+        tx, ty = tx * hmax / h, ty * hmax / h
+    norm = math.sqrt(tx * tx + ty * ty + tz * tz)
+    thrust = min(norm, cfg.thrust_max)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    zx = (cy * tx + sy * ty) / norm
+    zy = (-sy * tx + cy * ty) / norm
+    zz = tz / norm
+    roll = -math.asin(max(-1.0, min(1.0, zy)))
+    pitch = math.atan2(zx, zz)
+    return AttitudeCommand(roll=roll, pitch=pitch, thrust=thrust, yaw=float(yaw))
+
+
+class PositionController:
+    """Position PID in W (x, y: horizontal gains; z: vertical) producing attitude commands.
+
+    ``update(dt, p_W, v_W, p_ref_W, v_ref_W, a_ff_W, yaw)`` returns the command and
+    the acceleration it asked for. The quadrotor's velocity ``v_W`` is used only
+    for the drag compensation; the D term differentiates the filtered position.
+    """
+
+    def __init__(self, cfg: PositionControllerConfig = PositionControllerConfig()):
+        self.cfg = cfg
+        self.reset()
+
+    def reset(self) -> None:
+        self._xy = pid_init(2)
+        self._z = pid_init(1)
+
+    def update(self, dt: float, p_W, v_W, p_ref_W, v_ref_W, a_ff_W=(0.0, 0.0, 0.0), yaw: float = 0.0,
+               max_tilt: float | None = None) -> tuple[AttitudeCommand, np.ndarray]:
+        """One control step of ``dt`` [s]; all vectors (3,) in W [m, m/s, m/s^2]."""
+        p = np.asarray(p_W, dtype=float)
+        pr = np.asarray(p_ref_W, dtype=float)
+        vr = np.asarray(v_ref_W, dtype=float)
+        aff = np.asarray(a_ff_W, dtype=float)
+        e = pr - p
+        self._xy, axy = pid_step(self._xy, self.cfg.xy, e[:2], p[:2], dt, rate_ff=vr[:2])
+        self._z, az = pid_step(self._z, self.cfg.z, e[2:], p[2:], dt, rate_ff=vr[2:])
+        # The feed-forward is added after the PID's output limits: they bound the
+        # correction, the tilt and thrust limits bound the total.
+        a = np.array([axy[0], axy[1], az[0]]) + aff
+        return attitude_from_acceleration(a, yaw, v_W, self.cfg, max_tilt), a

@@ -1,0 +1,810 @@
+"""Landing trajectory planner: the paper's 2-D optimal-control problem (eqs. 16-29).
+
+Choi, Brown, Waslander, "Autonomous Quadrotor Landing on a Moving Platform in
+Outdoor Environments", plan the descent as a 2-D point-mass problem in the vertical
+plane through the platform's direction of travel, in a frame moving with the
+platform. This module is CasADi's only adapter: its inputs and outputs are numpy
+arrays and frozen dataclasses; CasADi types never leave it.
+
+Frame L (landing frame)
+    Origin at the tag centre on the deck top, predicted to move with the platform's
+    constant velocity ``v_platform * e_heading``; x along the platform heading
+    (forward), z up; the 2-D plane is x-z (the lateral y offset is left to the
+    position PID). Coordinates are target-relative, so a re-plan from an updated
+    estimate continues the previous plan: ``x, z`` are the quadrotor body origin's
+    forward and vertical offset from the tag, ``xdot, zdot`` its velocity relative
+    to the platform. :class:`LandingFrame` converts to and from W.
+
+Model (the paper's, with linear drag on the quadrotor's *air* speed)
+    State ``[x, xdot, z, zdot]``, inputs ``u = [a_z, theta]``: collective thrust
+    acceleration [m/s^2] along the body z axis and pitch [rad]::
+
+        xddot = a_z sin(theta) - c_x (xdot + v_platform)
+        zddot = a_z cos(theta) - g - c_z zdot
+
+    Sign convention: positive theta tilts the thrust forward (+x), i.e. a positive
+    FLU pitch (rotation about the body's left-pointing y axis, nose down)
+    accelerates forward, as in :func:`alight.scenes.quadrotor.attitude_from_acceleration`
+    and :func:`alight.frames.rpy_to_R`. Drag acts on the velocity relative to the
+    (still) air, ``xdot + v_platform``; the drag coefficients default to those of
+    the plant (:mod:`alight.scenes.plant`).
+
+Transcription: direct multiple shooting on N intervals of dt = T / N
+    Decision vector, stage-interleaved for a banded KKT matrix:
+    ``w = [X_0, U_0, X_1, U_1, ..., X_{N-1}, U_{N-1}, X_N]`` (6 N + 4 values).
+    The inputs are held constant over each interval (zero-order hold), and for
+    constant inputs the model is linear, so the shooting map is its *exact* flow
+    (no integration error)::
+
+        e = exp(-c dt),  phi1 = (1 - e) / c,  phi2 = (dt - phi1) / c
+        v+ = e v + phi1 f,   p+ = p + phi1 v + phi2 f
+        (c = 0:  phi1 = dt,  phi2 = dt^2 / 2)
+
+    with the forcing ``f = a_z sin(theta) - c_x v_platform`` for x and
+    ``f = a_z cos(theta) - g`` for z. Constraints (eqs. 20-29): the defects
+    ``X_{k+1} - F(X_k, U_k) = 0``; ``X_0`` = start and ``X_N`` = end (through equal
+    bounds); ``a_z in [a_z_min, a_z_max]``, ``|theta| <= theta_max``,
+    ``zdot >= zdot_min`` (descent speed) and ``z >= min(z_start, z_end)`` for the
+    interior states.
+
+Cost (eqs. 17-19), as time integrals so weights do not depend on N or T::
+
+    J = dt * sum_{k=1}^{N-1} w_path d_k^2            d_k: distance of (x_k, z_k) from the
+      + dt * sum_{k=0}^{N-1} w_input |u_k - u_h|^2        straight start-end line
+      + sum_{k=1}^{N-1} w_rate |u_k - u_{k-1}|^2 / dt      u_h = [g, 0]: hover
+
+    The input cost is measured from hover, ``|[a_z - g, theta]|^2``, not the
+    literal ``|u|^2`` (``input_cost = "literal"``, kept for comparison): the
+    literal one rewards dropping thrust, pulling a_z towards 0 against the
+    dynamics, and scales far worse (bench/bench_planner.py compares the two).
+
+Solvers
+    Built once per N as parametrised ``nlpsol`` (parameters: line point and
+    normal, dt, the three weights, v_platform). The problem has several local
+    optima (the best plans tilt hard on the first step; mirror images exist) and,
+    without drag, ``theta = 0`` is a saddle point that SLSQP and a cold SQP stop
+    on, so a cold solve starts Ipopt from a straight-line seed with a small tilt
+    towards the goal (:func:`seed_guess`). A re-plan warm-starts ``sqpmethod``
+    with ``qrqp`` from the previous plan (resampled in time) and its multipliers,
+    with bound multipliers below 1e-6 zeroed (left at ~1e-9 they made qrqp
+    100-550x slower); it falls back to a warm, then a cold Ipopt, and finally
+    returns a :class:`Plan` with ``success=False`` and the reason, so the caller
+    can keep tracking/hovering and log why. Every returned plan is re-checked in
+    numpy (defects, bounds, endpoints) before it is called a success.
+
+Baseline
+    :func:`solve_slsqp` solves the same problem and transcription with
+    ``scipy.optimize.minimize(method="SLSQP")``, as the authors' code did
+    (finite-difference gradients, ``jac="2-point"``), or with our analytic
+    gradients (``jac="analytic"``) for a fairer comparison.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..config import _check_range, param
+
+__all__ = [
+    "NX",
+    "NU",
+    "PlannerConfig",
+    "PlanRequest",
+    "WarmStart",
+    "Plan",
+    "PlanSample",
+    "LandingFrame",
+    "Planner",
+    "horizon_for",
+    "seed_guess",
+    "shoot",
+    "shoot_jacobians",
+    "rollout",
+    "cost_terms",
+    "check_plan",
+    "plan_sample",
+    "solve_slsqp",
+]
+
+NX = 4  #: state [x, xdot, z, zdot]
+NU = 2  #: input [a_z, theta]
+_NS = NX + NU
+
+
+# --------------------------------------------------------------------------- config
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Planner settings; each doc says where its number came from. "Prototype" is a
+    public script of this planner (scipy SLSQP on the same state and inputs, forward
+    Euler at dt = 0.1 s, g = 10): a_z in [0, 20], |theta| <= 30 deg, zdot >= -0.5,
+    drag 0.5 / 0.2. The brief gives the authors' bounds as a_z in [0, 20] m/s^2 and
+    |theta| <= 60 deg."""
+
+    n_steps: int = param(50, ge=2, le=1000, doc="N shooting intervals (the brief's N = 50)")
+    g: float = param(9.81, gt=0.0, doc="[m/s^2] gravity")
+    drag_x: float = param(0.5, ge=0.0, le=10.0,
+                          doc="[1/s] linear drag on the horizontal air speed: c_x = 0.5 of a public "
+                              "prototype of this planner (the paper prints no value); = the plant's")
+    drag_z: float = param(0.2, ge=0.0, le=10.0, doc="[1/s] linear drag on the vertical speed: c_z = 0.2, as drag_x")
+    a_z_min: float = param(0.0, ge=0.0, doc="[m/s^2] least thrust acceleration (authors, prototype: 0)")
+    a_z_max: float = param(20.0, gt=0.0, le=100.0, doc="[m/s^2] most thrust acceleration (authors, prototype: 20, about 2 g)")
+    theta_max_deg: float = param(60.0, gt=0.0, lt=90.0, doc="[deg] pitch bound |theta| (authors per the brief: 60; the prototype used 30)")
+    zdot_min: float = param(-2.0, lt=0.0, doc="[m/s] fastest descent, zdot >= zdot_min (chosen: 2 m/s; the prototype used "
+                                                "0.5, which makes a 4 m descent take 8 s)")
+    w_path: float = param(1.0, ge=0.0, doc="[1/(m^2 s)] weight of the squared distance from the start-end line "
+                                          "(chosen here, the paper gives no numbers)")
+    w_input: float = param(0.1, ge=0.0, doc="weight of |[a_z - g, theta]|^2 (chosen here)")
+    w_rate: float = param(0.1, ge=0.0, doc="weight of |du/dt|^2 (chosen here)")
+    input_cost: str = param("hover", choices=("hover", "literal"),
+                            doc="input cost |[a_z - g, theta]|^2 from hover, or the literal |[a_z, theta]|^2 "
+                                "(kept for comparison: bench/bench_planner.py)")
+    seed_tilt_deg: float = param(3.0, ge=0.0, lt=30.0,
+                                 doc="[deg] tilt towards the goal in the cold seed: theta = 0 is a saddle "
+                                     "point without drag")
+    feas_tol: float = param(1e-6, gt=0.0, le=1e-2, doc="[m, m/s] largest defect or bound violation of a successful plan")
+    ipopt_tol: float = param(1e-8, gt=0.0, doc="Ipopt's tol")
+    ipopt_max_iter: int = param(300, ge=1, doc="Ipopt iteration limit")
+    sqp_max_iter: int = param(10, ge=1, doc="sqpmethod iteration limit for a warm re-plan: a good warm start "
+                                            "takes 2-5; on a hard case (hover start, 44 deg first tilt) 15 "
+                                            "iterations took 190 ms where falling back to Ipopt after 10 took "
+                                            "24 ms in all (measured)")
+    sqp_tol: float = param(1e-8, gt=0.0, doc="sqpmethod tol_pr and tol_du")
+    lam_zero_below: float = param(1e-6, ge=0.0,
+                                  doc="bound multipliers below this are zeroed before a warm qrqp start "
+                                      "(measured: ~1e-9 left in made it 100-550x slower)")
+    descent_speed: float = param(1.0, gt=0.0, doc="[m/s] nominal descent speed for horizon_for (half the bound)")
+    approach_speed: float = param(2.0, gt=0.0, doc="[m/s] nominal relative horizontal speed for horizon_for")
+    t_min: float = param(2.0, gt=0.0, doc="[s] shortest horizon from horizon_for")
+
+    def __post_init__(self):
+        for f in self.__dataclass_fields__.values():
+            _check_range(f.name, getattr(self, f.name), f.metadata)
+        if self.a_z_min >= self.a_z_max:
+            raise ValueError(f"a_z_min ({self.a_z_min}) must be below a_z_max ({self.a_z_max})")
+
+    @property
+    def theta_max(self) -> float:
+        return math.radians(self.theta_max_deg)
+
+
+# --------------------------------------------------------------------------- inputs / outputs
+
+
+def _vec(name: str, v, n: int) -> np.ndarray:
+    a = np.array(v, dtype=float).reshape(-1)
+    if a.shape != (n,):
+        raise ValueError(f"{name}: expected {n} values, got shape {np.shape(v)}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name}: non-finite value in {a.tolist()}")
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class PlanRequest:
+    """One planning problem in the landing frame L (module doc).
+
+    start, end (4,): ``[x, xdot, z, zdot]`` [m, m/s, m, m/s] of the quadrotor body
+    origin relative to the tag (end: the predicted deck position with matched
+    velocity, ``[0, 0, h, 0]``). horizon [s]: T. v_platform [m/s]: platform speed
+    (enters only the drag). t0 [s]: time of ``start`` (plan times are t0 + k dt).
+    weights: optional (w_path, w_input, w_rate) overriding the config's.
+    """
+
+    start: np.ndarray
+    end: np.ndarray
+    horizon: float
+    v_platform: float = 0.0
+    t0: float = 0.0
+    weights: tuple[float, float, float] | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "start", _vec("PlanRequest.start", self.start, NX))
+        object.__setattr__(self, "end", _vec("PlanRequest.end", self.end, NX))
+        if not (math.isfinite(self.horizon) and self.horizon > 0.0):
+            raise ValueError(f"PlanRequest.horizon: must be a positive number of seconds, got {self.horizon!r}")
+        for name in ("v_platform", "t0"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"PlanRequest.{name}: non-finite value {getattr(self, name)!r}")
+        if self.weights is not None:
+            w = tuple(float(x) for x in self.weights)
+            if len(w) != 3 or any(not math.isfinite(x) or x < 0 for x in w):
+                raise ValueError(f"PlanRequest.weights: need 3 finite values >= 0, got {self.weights!r}")
+            object.__setattr__(self, "weights", w)
+
+
+@dataclass(frozen=True, eq=False)
+class WarmStart:
+    """Opaque solver state of a plan for warm re-plans: primal ``w`` (6N+4,), and
+    multipliers ``lam_x`` (6N+4,), ``lam_g`` (4N,)."""
+
+    w: np.ndarray
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """A planned landing in frame L.
+
+    t (N+1,) [s] node times (t0 + k dt); x, xdot, z, zdot (N+1,) node states
+    [m, m/s]; a_z [m/s^2], theta [rad] (N,): inputs held over [t_k, t_k+1).
+    cost: J; solver: "ipopt", "sqpmethod", "slsqp" or "none"; solve_time_s: wall
+    time of the solve(s) [s] (fallbacks included); success: solver converged and
+    the plan passed :func:`check_plan`; reason: "" or why not; iterations: solver
+    iterations; max_violation: largest defect/bound/endpoint violation [m, m/s];
+    v_platform, drag_x, drag_z, g: the model it was planned with (for sampling).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    xdot: np.ndarray
+    z: np.ndarray
+    zdot: np.ndarray
+    a_z: np.ndarray
+    theta: np.ndarray
+    cost: float
+    solver: str
+    solve_time_s: float
+    success: bool
+    reason: str
+    iterations: int = 0
+    max_violation: float = float("nan")
+    v_platform: float = 0.0
+    drag_x: float = 0.0
+    drag_z: float = 0.0
+    g: float = 9.81
+    request: PlanRequest | None = None
+    warm: WarmStart | None = field(default=None, repr=False)
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.a_z.size)
+
+    @property
+    def dt(self) -> float:
+        return float(self.t[1] - self.t[0])
+
+    @property
+    def t_end(self) -> float:
+        return float(self.t[-1])
+
+    @property
+    def states(self) -> np.ndarray:
+        """(N+1, 4) node states."""
+        return np.column_stack([self.x, self.xdot, self.z, self.zdot])
+
+    @property
+    def inputs(self) -> np.ndarray:
+        """(N, 2) inputs."""
+        return np.column_stack([self.a_z, self.theta])
+
+
+@dataclass(frozen=True)
+class PlanSample:
+    """The plan at one time: state in L [m, m/s], held inputs [m/s^2, rad], and the
+    resulting acceleration in L ``xddot, zddot`` [m/s^2] (drag included)."""
+
+    x: float
+    xdot: float
+    z: float
+    zdot: float
+    a_z: float
+    theta: float
+    xddot: float
+    zddot: float
+
+
+@dataclass(frozen=True)
+class LandingFrame:
+    """Frame L anchored at time ``t0`` [s]: tag centre ``p_W0`` (3,) [m] in W,
+    platform heading [rad] and speed ``v_platform`` [m/s] (held constant)."""
+
+    t0: float
+    p_W0: tuple[float, float, float]
+    heading: float
+    v_platform: float
+
+    @property
+    def e_x(self) -> np.ndarray:
+        return np.array([math.cos(self.heading), math.sin(self.heading), 0.0])
+
+    def origin_W(self, t: float) -> np.ndarray:
+        """Origin of L in W (3,) [m] at time t [s]."""
+        return np.asarray(self.p_W0, dtype=float) + self.v_platform * (t - self.t0) * self.e_x
+
+    def state_from_W(self, t: float, p_W: np.ndarray, v_W: np.ndarray) -> np.ndarray:
+        """Planner state ``[x, xdot, z, zdot]`` (4,) of a body at p_W, v_W (3,) in W at t."""
+        d = np.asarray(p_W, dtype=float) - self.origin_W(t)
+        ex = self.e_x
+        v = np.asarray(v_W, dtype=float)
+        return np.array([d @ ex, v @ ex - self.v_platform, d[2], v[2]])
+
+    def p_W(self, t: float, x: float, z: float) -> np.ndarray:
+        """Point (x, z) of L in W (3,) [m] at time t (lateral offset 0)."""
+        return self.origin_W(t) + x * self.e_x + np.array([0.0, 0.0, z])
+
+    def v_W(self, xdot: float, zdot: float) -> np.ndarray:
+        """Velocity (3,) [m/s] in W of a relative velocity (xdot, zdot) in L."""
+        return (xdot + self.v_platform) * self.e_x + np.array([0.0, 0.0, zdot])
+
+
+# --------------------------------------------------------------------------- pure math
+
+
+def _phis(c: float, dt: float) -> tuple[float, float, float]:
+    """(e, phi1, phi2) of the exact ZOH flow of v' = f - c v over dt (module doc)."""
+    if c == 0.0:
+        return 1.0, dt, 0.5 * dt * dt
+    e = math.exp(-c * dt)
+    phi1 = -math.expm1(-c * dt) / c
+    return e, phi1, (dt - phi1) / c
+
+
+def _shoot_raw(X, U, dt: float, v_platform: float, cx: float, cz: float, g: float) -> np.ndarray:
+    X = np.asarray(X, dtype=float)
+    U = np.asarray(U, dtype=float)
+    ex, p1x, p2x = _phis(cx, dt)
+    ez, p1z, p2z = _phis(cz, dt)
+    a, th = U[..., 0], U[..., 1]
+    fx = a * np.sin(th) - cx * v_platform
+    fz = a * np.cos(th) - g
+    out = np.empty(np.broadcast_shapes(X.shape, U.shape[:-1] + (4,)))
+    out[..., 0] = X[..., 0] + p1x * X[..., 1] + p2x * fx
+    out[..., 1] = ex * X[..., 1] + p1x * fx
+    out[..., 2] = X[..., 2] + p1z * X[..., 3] + p2z * fz
+    out[..., 3] = ez * X[..., 3] + p1z * fz
+    return out
+
+
+def shoot(X: np.ndarray, U: np.ndarray, dt: float, v_platform: float, cfg: PlannerConfig) -> np.ndarray:
+    """Exact flow over one interval for states X (..., 4) and held inputs U (..., 2); returns (..., 4)."""
+    return _shoot_raw(X, U, dt, v_platform, cfg.drag_x, cfg.drag_z, cfg.g)
+
+
+def shoot_jacobians(U: np.ndarray, dt: float, cfg: PlannerConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Jacobians of :func:`shoot`: A = dF/dX (4, 4) (constant) and B = dF/dU (..., 4, 2)."""
+    U = np.asarray(U, dtype=float)
+    ex, p1x, p2x = _phis(cfg.drag_x, dt)
+    ez, p1z, p2z = _phis(cfg.drag_z, dt)
+    A = np.array([[1.0, p1x, 0.0, 0.0], [0.0, ex, 0.0, 0.0], [0.0, 0.0, 1.0, p1z], [0.0, 0.0, 0.0, ez]])
+    a, th = U[..., 0], U[..., 1]
+    s, c = np.sin(th), np.cos(th)
+    # d fx / d(a, th) = (s, a c);  d fz / d(a, th) = (c, -a s)
+    B = np.zeros(U.shape[:-1] + (4, 2))
+    B[..., 0, 0], B[..., 0, 1] = p2x * s, p2x * a * c
+    B[..., 1, 0], B[..., 1, 1] = p1x * s, p1x * a * c
+    B[..., 2, 0], B[..., 2, 1] = p2z * c, -p2z * a * s
+    B[..., 3, 0], B[..., 3, 1] = p1z * c, -p1z * a * s
+    return A, B
+
+
+def rollout(x0: np.ndarray, U: np.ndarray, dt: float, v_platform: float, cfg: PlannerConfig) -> np.ndarray:
+    """States (N+1, 4) from x0 (4,) under inputs U (N, 2) held over dt each."""
+    X = [np.asarray(x0, dtype=float)]
+    for u in np.asarray(U, dtype=float):
+        X.append(shoot(X[-1], u, dt, v_platform, cfg))
+    return np.array(X)
+
+
+def _line(start: np.ndarray, end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Point (2,) and unit normal (2,) of the start-end line in (x, z); zero normal
+    when the two coincide (no path cost then)."""
+    p0 = np.array([start[0], start[2]])
+    d = np.array([end[0], end[2]]) - p0
+    n = np.hypot(d[0], d[1])
+    normal = np.array([-d[1], d[0]]) / n if n > 1e-9 else np.zeros(2)
+    return p0, normal
+
+
+def _a_ref(cfg: PlannerConfig) -> float:
+    """Thrust the input cost is measured from: g (hover) or 0 (literal)."""
+    return cfg.g if cfg.input_cost == "hover" else 0.0
+
+
+def _weights(req: PlanRequest, cfg: PlannerConfig) -> tuple[float, float, float]:
+    return req.weights if req.weights is not None else (cfg.w_path, cfg.w_input, cfg.w_rate)
+
+
+def cost_terms(X: np.ndarray, U: np.ndarray, req: PlanRequest, cfg: PlannerConfig) -> dict[str, float]:
+    """Cost of states X (N+1, 4), inputs U (N, 2): ``{"path", "input", "rate", "total"}``."""
+    X, U = np.asarray(X, float), np.asarray(U, float)
+    N = U.shape[0]
+    dt = req.horizon / N
+    w1, w2, w3 = _weights(req, cfg)
+    p0, n = _line(req.start, req.end)
+    d = (X[1:N, 0] - p0[0]) * n[0] + (X[1:N, 2] - p0[1]) * n[1]
+    path = w1 * dt * float(d @ d)
+    du = U - np.array([_a_ref(cfg), 0.0])
+    inp = w2 * dt * float(np.sum(du * du))
+    dd = np.diff(U, axis=0)
+    rate = w3 * float(np.sum(dd * dd)) / dt
+    return {"path": path, "input": inp, "rate": rate, "total": path + inp + rate}
+
+
+def horizon_for(start: np.ndarray, end: np.ndarray, cfg: PlannerConfig = PlannerConfig()) -> float:
+    """A horizon T [s] for going from ``start`` to ``end`` (4,) at the nominal speeds:
+    ``max(t_min, |dz| / descent_speed, |dx| / approach_speed)`` (as the authors'
+    code picked its number of steps from the platform speed and a descent rate)."""
+    dx = abs(float(end[0]) - float(start[0]))
+    dz = abs(float(end[2]) - float(start[2]))
+    return max(cfg.t_min, dz / cfg.descent_speed, dx / cfg.approach_speed)
+
+
+def _pack(X: np.ndarray, U: np.ndarray) -> np.ndarray:
+    N = U.shape[0]
+    w = np.empty(_NS * N + NX)
+    stages = np.hstack([X[:N], U]).reshape(-1)
+    w[: _NS * N] = stages
+    w[_NS * N:] = X[N]
+    return w
+
+
+def _unpack(w: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray]:
+    w = np.asarray(w, dtype=float).reshape(-1)
+    S = w[: _NS * N].reshape(N, _NS)
+    X = np.vstack([S[:, :NX], w[_NS * N:][None, :]])
+    return X, S[:, NX:].copy()
+
+
+def seed_guess(req: PlanRequest, cfg: PlannerConfig, N: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Cold-start guess (X (N+1, 4), U (N, 2)): positions on the straight line at
+    constant speed, velocities blending from the start's to the line speed to the
+    end's, and the inputs that hold the line speed against gravity and drag with a
+    small extra tilt ``seed_tilt_deg`` towards the goal (theta = 0 is a saddle
+    point without drag, and a tilt breaks the mirror symmetry)."""
+    N = cfg.n_steps if N is None else N
+    s = np.linspace(0.0, 1.0, N + 1)
+    a, b = req.start, req.end
+    T = req.horizon
+    X = np.empty((N + 1, NX))
+    X[:, 0] = a[0] + s * (b[0] - a[0])
+    X[:, 2] = a[2] + s * (b[2] - a[2])
+    vx, vz = (b[0] - a[0]) / T, (b[2] - a[2]) / T
+    ramp = np.minimum(1.0, np.minimum(s, 1.0 - s) * 5.0)   # 0 at the ends, 1 after 20 %
+    X[:, 1] = np.where(s < 0.5, a[1], b[1]) * (1 - ramp) + vx * ramp
+    X[:, 3] = np.where(s < 0.5, a[3], b[3]) * (1 - ramp) + vz * ramp
+    X[:, 3] = np.maximum(X[:, 3], cfg.zdot_min * 0.9)
+    xm = 0.5 * (X[:-1] + X[1:])
+    fx = cfg.drag_x * (xm[:, 1] + req.v_platform)        # horizontal thrust holding the speed
+    fz = cfg.g + cfg.drag_z * xm[:, 3]
+    direction = 1.0 if b[0] - a[0] >= 0.0 else -1.0
+    th = np.arctan2(fx, fz) + direction * math.radians(cfg.seed_tilt_deg)
+    th = np.clip(th, -0.9 * cfg.theta_max, 0.9 * cfg.theta_max)
+    az = np.clip(np.hypot(fx, fz), cfg.a_z_min, cfg.a_z_max)
+    U = np.column_stack([az, th])
+    return X, U
+
+
+def _bounds(req: PlanRequest, cfg: PlannerConfig, N: int) -> tuple[np.ndarray, np.ndarray]:
+    inf = np.inf
+    z_lo = min(req.start[2], req.end[2])
+    xlo = np.array([-inf, -inf, z_lo, cfg.zdot_min])
+    xhi = np.array([inf, inf, inf, inf])
+    ulo = np.array([cfg.a_z_min, -cfg.theta_max])
+    uhi = np.array([cfg.a_z_max, cfg.theta_max])
+    lb = np.concatenate([np.tile(np.concatenate([xlo, ulo]), N), xlo])
+    ub = np.concatenate([np.tile(np.concatenate([xhi, uhi]), N), xhi])
+    lb[:NX] = ub[:NX] = req.start
+    lb[_NS * N:] = ub[_NS * N:] = req.end
+    return lb, ub
+
+
+def check_plan(X: np.ndarray, U: np.ndarray, req: PlanRequest, cfg: PlannerConfig) -> float:
+    """Largest violation [m, m/s, m/s^2, rad] of a candidate: defects, bounds, endpoints."""
+    X, U = np.asarray(X, float), np.asarray(U, float)
+    N = U.shape[0]
+    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(U))):
+        return float("inf")
+    dt = req.horizon / N
+    defect = np.abs(X[1:] - shoot(X[:-1], U, dt, req.v_platform, cfg)).max()
+    lb, ub = _bounds(req, cfg, N)
+    w = _pack(X, U)
+    bound = max(0.0, float(np.max(lb - w)), float(np.max(w - ub)))
+    return max(float(defect), bound)
+
+
+def plan_sample(plan: Plan, t: float) -> PlanSample:
+    """The plan at absolute time ``t`` [s], evaluated with the exact flow inside the
+    interval (so it is the continuous trajectory the plan's inputs produce). Before
+    ``t[0]`` the start; after the end the end state with hover-and-drag inputs
+    that hold it (zero relative velocity)."""
+    N = plan.n_steps
+    dt = plan.dt
+    if t >= plan.t[-1]:
+        fx = plan.drag_x * (plan.xdot[-1] + plan.v_platform)
+        fz = plan.g + plan.drag_z * plan.zdot[-1]
+        return PlanSample(float(plan.x[-1]), float(plan.xdot[-1]), float(plan.z[-1]), float(plan.zdot[-1]),
+                          float(math.hypot(fx, fz)), float(math.atan2(fx, fz)), 0.0, 0.0)
+    tau = max(0.0, t - plan.t[0])
+    k = min(int(math.floor(tau / dt + 1e-9)), N - 1)   # a node time selects its own interval
+    h = max(0.0, tau - k * dt)
+    X0 = np.array([plan.x[k], plan.xdot[k], plan.z[k], plan.zdot[k]])
+    u = np.array([plan.a_z[k], plan.theta[k]])
+    Xh = _shoot_raw(X0, u, h, plan.v_platform, plan.drag_x, plan.drag_z, plan.g) if h > 0.0 else X0
+    xdd = u[0] * math.sin(u[1]) - plan.drag_x * (Xh[1] + plan.v_platform)
+    zdd = u[0] * math.cos(u[1]) - plan.g - plan.drag_z * Xh[3]
+    return PlanSample(float(Xh[0]), float(Xh[1]), float(Xh[2]), float(Xh[3]), float(u[0]), float(u[1]),
+                      float(xdd), float(zdd))
+
+
+def _make_plan(X, U, req: PlanRequest, cfg: PlannerConfig, solver: str, solve_time: float, ok: bool,
+               reason: str, iters: int, warm: WarmStart | None) -> Plan:
+    N = U.shape[0]
+    viol = check_plan(X, U, req, cfg)
+    if ok and viol > cfg.feas_tol:
+        ok, reason = False, f"{solver}: converged but the plan violates constraints by {viol:.3g} > {cfg.feas_tol:g}"
+    cost = cost_terms(X, U, req, cfg)["total"] if np.all(np.isfinite(X)) and np.all(np.isfinite(U)) else float("nan")
+    t = req.t0 + np.arange(N + 1) * (req.horizon / N)
+    return Plan(t=t, x=X[:, 0].copy(), xdot=X[:, 1].copy(), z=X[:, 2].copy(), zdot=X[:, 3].copy(),
+                a_z=U[:, 0].copy(), theta=U[:, 1].copy(), cost=float(cost), solver=solver,
+                solve_time_s=float(solve_time), success=bool(ok), reason=reason, iterations=int(iters),
+                max_violation=float(viol), v_platform=float(req.v_platform), drag_x=cfg.drag_x,
+                drag_z=cfg.drag_z, g=cfg.g, request=req, warm=warm if ok else None)
+
+
+def _resample(previous: Plan, req: PlanRequest, N: int) -> tuple[np.ndarray, np.ndarray]:
+    """The previous plan sampled on the new request's grid (warm-start primal)."""
+    t = req.t0 + np.arange(N + 1) * (req.horizon / N)
+    X = np.empty((N + 1, NX))
+    U = np.empty((N, NU))
+    for k, tk in enumerate(t):
+        s = plan_sample(previous, float(tk))
+        X[k] = (s.x, s.xdot, s.z, s.zdot)
+        if k < N:
+            U[k] = (s.a_z, s.theta)
+    X[0] = req.start
+    X[N] = req.end
+    return X, U
+
+
+# --------------------------------------------------------------------------- CasADi
+
+
+class Planner:
+    """Builds the parametrised NLP once (per N) and solves plans.
+
+    ``plan(req)`` is a cold solve (Ipopt from :func:`seed_guess`); ``replan(req,
+    previous)`` warm-starts SQP (qrqp) from ``previous`` and falls back to Ipopt.
+    Neither raises on a failed solve: check ``Plan.success`` and ``Plan.reason``.
+    The instance holds only the built solvers (not thread-safe: one per thread).
+    """
+
+    def __init__(self, cfg: PlannerConfig = PlannerConfig()):
+        import casadi as ca  # imported here: the rest of alight never needs CasADi
+
+        self.cfg = cfg
+        self._ca = ca
+        self._nlp = self._build_nlp(cfg.n_steps)
+        self._solvers: dict[str, object] = {}
+
+    # -- construction ---------------------------------------------------------
+
+    def _build_nlp(self, N: int) -> dict:
+        ca, cfg = self._ca, self.cfg
+        w = ca.SX.sym("w", _NS * N + NX)
+        # p = [line point (2), line normal (2), dt, w_path, w_input, w_rate, v_platform]
+        p = ca.SX.sym("p", 9)
+        lx, lz, nx_, nz_, dt, w1, w2, w3, vp = (p[i] for i in range(9))
+
+        def phis(c):
+            if c == 0.0:
+                return 1.0, dt, 0.5 * dt * dt
+            e = ca.exp(-c * dt)
+            phi1 = (1.0 - e) / c
+            return e, phi1, (dt - phi1) / c
+
+        ex, p1x, p2x = phis(cfg.drag_x)
+        ez, p1z, p2z = phis(cfg.drag_z)
+        a_ref = _a_ref(cfg)
+        J_path = 0
+        J_in = 0
+        J_rate = 0
+        g = []
+        for k in range(N):
+            o = _NS * k
+            xk, vxk, zk, vzk = w[o], w[o + 1], w[o + 2], w[o + 3]
+            a, th = w[o + 4], w[o + 5]
+            nxt = w[o + _NS: o + _NS + NX]
+            fx = a * ca.sin(th) - cfg.drag_x * vp
+            fz = a * ca.cos(th) - cfg.g
+            F = ca.vertcat(xk + p1x * vxk + p2x * fx, ex * vxk + p1x * fx,
+                           zk + p1z * vzk + p2z * fz, ez * vzk + p1z * fz)
+            g.append(nxt - F)
+            if k >= 1:
+                d = (xk - lx) * nx_ + (zk - lz) * nz_
+                J_path += d * d
+                ap, thp = w[o - _NS + 4], w[o - _NS + 5]
+                J_rate += (a - ap) ** 2 + (th - thp) ** 2
+            J_in += (a - a_ref) ** 2 + th ** 2
+        J = w1 * dt * J_path + w2 * dt * J_in + w3 * J_rate / dt
+        return {"x": w, "p": p, "f": J, "g": ca.vertcat(*g)}
+
+    def _solver(self, kind: str):
+        if kind in self._solvers:
+            return self._solvers[kind]
+        ca, cfg = self._ca, self.cfg
+        common = {"print_time": False, "error_on_fail": False}
+        if kind in ("ipopt", "ipopt-warm"):
+            opts = dict(common)
+            opts["ipopt"] = {"print_level": 0, "sb": "yes", "tol": cfg.ipopt_tol,
+                             "max_iter": cfg.ipopt_max_iter}
+            if kind == "ipopt-warm":
+                opts["ipopt"].update({"warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
+                                      "warm_start_mult_bound_push": 1e-6, "mu_init": 1e-4})
+            s = ca.nlpsol("landing_" + kind.replace("-", "_"), "ipopt", self._nlp, opts)
+        elif kind == "sqp":
+            opts = dict(common)
+            # No convexification: "regularize" needed the full 30 iterations and
+            # "eigen-clip" stopped early at worse costs on this problem (measured);
+            # an indefinite QP that qrqp cannot solve falls back to Ipopt.
+            opts.update({"qpsol": "qrqp", "hessian_approximation": "exact", "max_iter": cfg.sqp_max_iter,
+                         "tol_pr": cfg.sqp_tol, "tol_du": cfg.sqp_tol,
+                         "print_header": False, "print_iteration": False, "print_status": False,
+                         "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
+                                           "error_on_fail": False, "min_lam": cfg.lam_zero_below}})
+            s = ca.nlpsol("landing_sqp", "sqpmethod", self._nlp, opts)
+        else:  # pragma: no cover - programming error
+            raise ValueError(kind)
+        self._solvers[kind] = s
+        return s
+
+    # -- solving --------------------------------------------------------------
+
+    def _params(self, req: PlanRequest) -> np.ndarray:
+        p0, n = _line(req.start, req.end)
+        w1, w2, w3 = _weights(req, self.cfg)
+        return np.array([p0[0], p0[1], n[0], n[1], req.horizon / self.cfg.n_steps, w1, w2, w3, req.v_platform])
+
+    def _run(self, kind: str, req: PlanRequest, w0: np.ndarray, lam_x=None, lam_g=None):
+        N = self.cfg.n_steps
+        lb, ub = _bounds(req, self.cfg, N)
+        args = {"x0": w0, "p": self._params(req), "lbx": lb, "ubx": ub, "lbg": 0.0, "ubg": 0.0}
+        if lam_x is not None:
+            args["lam_x0"] = lam_x
+            args["lam_g0"] = lam_g
+        solver = self._solver(kind)
+        t0 = time.perf_counter()
+        sol = solver(**args)
+        dt = time.perf_counter() - t0
+        st = solver.stats()
+        w = np.asarray(sol["x"]).reshape(-1)
+        X, U = _unpack(w, N)
+        warm = WarmStart(w.copy(), np.asarray(sol["lam_x"]).reshape(-1).copy(),
+                         np.asarray(sol["lam_g"]).reshape(-1).copy())
+        ok = bool(st.get("success", False))
+        status = str(st.get("return_status", "unknown"))
+        iters = int(st.get("iter_count", 0) or 0)
+        return X, U, dt, ok, status, iters, warm
+
+    def plan(self, req: PlanRequest) -> Plan:
+        """Cold solve: Ipopt from :func:`seed_guess`."""
+        X0, U0 = seed_guess(req, self.cfg)
+        return self._solve_chain(req, [("ipopt", _pack(X0, U0), None, None)])
+
+    def replan(self, req: PlanRequest, previous: Plan | None) -> Plan:
+        """Warm re-plan from ``previous`` (any plan of the same N; a failed or
+        missing one gives a cold :meth:`plan`): SQP + qrqp, then warm Ipopt, then
+        cold Ipopt, else a failed plan."""
+        N = self.cfg.n_steps
+        if previous is None or previous.n_steps != N or not previous.success:
+            return self.plan(req)
+        X, U = _resample(previous, req, N)
+        w0 = _pack(X, U)
+        attempts = []
+        if previous.warm is not None:
+            lam_x = previous.warm.lam_x.copy()
+            lam_x[np.abs(lam_x) < self.cfg.lam_zero_below] = 0.0
+            lam_g = previous.warm.lam_g.copy()
+            attempts.append(("sqp", w0, lam_x, lam_g))
+            attempts.append(("ipopt-warm", w0, lam_x, lam_g))
+        else:
+            attempts.append(("sqp", w0, None, None))
+        Xs, Us = seed_guess(req, self.cfg)
+        attempts.append(("ipopt", _pack(Xs, Us), None, None))
+        return self._solve_chain(req, attempts)
+
+    def _solve_chain(self, req: PlanRequest, attempts) -> Plan:
+        total = 0.0
+        reasons = []
+        last = None
+        for kind, w0, lam_x, lam_g in attempts:
+            X, U, dt, ok, status, iters, warm = self._run(kind, req, w0, lam_x, lam_g)
+            total += dt
+            name = "sqpmethod" if kind == "sqp" else "ipopt"
+            plan = _make_plan(X, U, req, self.cfg, name, total, ok, "" if ok else f"{kind}: {status}", iters, warm)
+            if plan.success:
+                if reasons:
+                    plan = replace(plan, reason="fallback after " + "; ".join(reasons))
+                return plan
+            reasons.append(plan.reason)
+            last = plan
+        assert last is not None
+        return replace(last, success=False, reason="no feasible plan: " + "; ".join(reasons), warm=None)
+
+
+# --------------------------------------------------------------------------- SLSQP baseline
+
+
+def solve_slsqp(req: PlanRequest, cfg: PlannerConfig = PlannerConfig(), jac: str = "2-point",
+                x0: tuple[np.ndarray, np.ndarray] | None = None, maxiter: int = 500) -> Plan:
+    """The same problem and transcription with ``scipy.optimize.minimize(method="SLSQP")``.
+
+    ``jac="2-point"``: finite-difference gradients, as the authors' code used;
+    ``jac="analytic"``: exact gradients of the cost and of the defects
+    (:func:`shoot_jacobians`). ``x0`` = (X, U) overrides the seed (default
+    :func:`seed_guess`). Returns a :class:`Plan` with ``solver="slsqp"``.
+    """
+    from scipy.optimize import minimize
+
+    if jac not in ("2-point", "analytic"):
+        raise ValueError(f"jac: {jac!r} is not one of ['2-point', 'analytic']")
+    N = cfg.n_steps
+    dt = req.horizon / N
+    w1, w2, w3 = _weights(req, cfg)
+    p0, n = _line(req.start, req.end)
+    vp = req.v_platform
+    X0, U0 = seed_guess(req, cfg) if x0 is None else x0
+    lb, ub = _bounds(req, cfg, N)
+    ix = np.arange(N + 1)[:, None] * _NS + np.arange(NX)[None, :]   # indices of X_k in w
+    iu = np.arange(N)[:, None] * _NS + NX + np.arange(NU)[None, :]
+    hover = np.array([_a_ref(cfg), 0.0])
+
+    def split(w):
+        return w[ix], w[iu]
+
+    def f(w):
+        X, U = split(w)
+        d = (X[1:N, 0] - p0[0]) * n[0] + (X[1:N, 2] - p0[1]) * n[1]
+        du = U - hover
+        dd = np.diff(U, axis=0)
+        return w1 * dt * (d @ d) + w2 * dt * np.sum(du * du) + w3 * np.sum(dd * dd) / dt
+
+    def f_grad(w):
+        X, U = split(w)
+        gr = np.zeros_like(w)
+        d = (X[1:N, 0] - p0[0]) * n[0] + (X[1:N, 2] - p0[1]) * n[1]
+        gr[ix[1:N, 0]] += 2 * w1 * dt * d * n[0]
+        gr[ix[1:N, 2]] += 2 * w1 * dt * d * n[1]
+        gu = 2 * w2 * dt * (U - hover)
+        dd = 2 * w3 * np.diff(U, axis=0) / dt
+        gu[1:] += dd
+        gu[:-1] -= dd
+        gr[iu] += gu
+        return gr
+
+    def c(w):
+        X, U = split(w)
+        return (X[1:] - shoot(X[:-1], U, dt, vp, cfg)).reshape(-1)
+
+    def c_jac(w):
+        _, U = split(w)
+        A, B = shoot_jacobians(U, dt, cfg)
+        Jm = np.zeros((NX * N, w.size))
+        for k in range(N):
+            r = slice(NX * k, NX * k + NX)
+            Jm[r, ix[k]] = -A
+            Jm[r, iu[k]] = -B[k]
+            Jm[r, ix[k + 1]] += np.eye(NX)
+        return Jm
+
+    cons = {"type": "eq", "fun": c}
+    kw = {}
+    if jac == "analytic":
+        cons["jac"] = c_jac
+        kw["jac"] = f_grad
+    bounds = list(zip(np.where(np.isfinite(lb), lb, None), np.where(np.isfinite(ub), ub, None)))
+    w0 = np.clip(_pack(X0, U0), lb, ub)
+    t0 = time.perf_counter()
+    res = minimize(f, w0, method="SLSQP", bounds=bounds, constraints=[cons],
+                   options={"maxiter": maxiter, "ftol": 1e-10}, **kw)
+    elapsed = time.perf_counter() - t0
+    X, U = split(res.x)
+    reason = "" if res.success else f"slsqp: {res.message}"
+    return _make_plan(X, U, req, cfg, "slsqp", elapsed, bool(res.success), reason, int(res.nit), None)

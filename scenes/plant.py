@@ -1,0 +1,491 @@
+"""The quadrotor plant for closed-loop landing: plain numpy, no renderer.
+
+Model
+    A point mass with an attitude, driven by attitude-and-thrust commands (what a
+    DJI-style autopilot accepts): roll, pitch, yaw (or yaw rate) and the collective
+    thrust, given as a mass-normalised *thrust acceleration* ``thrust`` [m/s^2]
+    along the body z axis (so the model needs no mass). World W is ENU, body B is
+    FLU (see :mod:`alight.frames`); the attitude is the Z-Y-X Euler triple
+    ``rpy = (roll, pitch, yaw)`` with ``R_WB = Rz(yaw) Ry(pitch) Rx(roll)``::
+
+        p' = v
+        v' = thrust * R_WB e_z - g e_z - D (v - w)        D = diag(c_xy, c_xy, c_z)
+        roll'  = (roll_c  - roll)  / tau_att               (first-order attitude loop)
+        pitch' = (pitch_c - pitch) / tau_att
+        yaw'   = clamp(wrap(yaw_c - yaw) / tau_yaw, +-yaw_rate_max)   or the commanded yaw rate
+
+    ``w`` is the wind velocity in W (linear drag on the air-relative velocity).
+    Positive pitch tilts the thrust forward (nose down in FLU), positive roll
+    tilts it to the right (-y): ``R_WB e_z = Rz(yaw) [cos r sin p, -sin r, cos r cos p]``.
+
+Limits
+    Commanded roll/pitch are limited to a total tilt ``max_tilt_deg`` (the thrust
+    direction is pulled towards vertical, keeping its azimuth); thrust is clamped
+    to ``[thrust_min, thrust_max]``; the yaw rate to ``yaw_rate_max``. Thrust
+    reaches its command at once (rotor time constants, tens of ms, are well below
+    the 0.1 s attitude loop). There is no ground: the closed loop stops at
+    touchdown (:func:`detect_touchdown`).
+
+Integration
+    Classical 4th-order Runge-Kutta at a fixed step: :func:`step` splits ``dt``
+    into ``ceil(dt * rate_hz)`` equal sub-steps (``rate_hz`` = 400 Hz by default,
+    at least 200 Hz), holding the command and the wind over ``dt`` (zero-order
+    hold, as a real autopilot holds the last setpoint).
+
+Wind
+    Mean wind plus a first-order Gauss-Markov gust per axis,
+    ``g' = -g / tau + sigma sqrt(2 / tau) n(t)``, discretised exactly
+    (:func:`gust_step`: ``g+ = g e^{-dt/tau} + sigma sqrt(1 - e^{-2 dt/tau}) N(0, 1)``),
+    so the gust's stationary std is ``sigma`` at any step.
+
+Gimbal
+    A two-axis roll/pitch gimbal keeps the camera looking down: joint angles
+    relative to the body, ``R_BG = Rx(joint_roll) Ry(joint_pitch)`` (roll joint on
+    the body, pitch joint on the roll link). For a body attitude ``Rz(y) Ry(p)
+    Rx(r)`` the exact compensation is ``joint_roll = -r, joint_pitch = -p`` (zero at
+    zero tilt); each joint saturates at its limit (default +-30 deg), after which
+    the camera tilts with the body. :class:`GimbalState` also gives the camera
+    link's residual attitude relative to the body-planar frame BP in the
+    convention of :mod:`alight.estimation.chain` (``R_BPG ~ Rx(roll) Ry(pitch)``:
+    zero while the gimbal keeps up).
+
+Touchdown
+    :func:`detect_touchdown` reports contact of the landing gear's bottom
+    (``gear_height`` below the body origin) with the deck top or, off the deck,
+    with the ground, and classifies it (success: on the deck, centre at least
+    ``edge_margin`` inside its edges, slow enough vertically and horizontally
+    relative to the deck, not tilted too far).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from .. import frames
+from ..config import _check_range, param
+from . import quadrotor as _quad
+from .motion import PlatformState
+
+__all__ = [
+    "PlantConfig",
+    "WindConfig",
+    "GimbalConfig",
+    "TouchdownConfig",
+    "QuadState",
+    "AttitudeCommand",
+    "GimbalState",
+    "Touchdown",
+    "DeckLike",
+    "limit_tilt",
+    "derivative",
+    "step",
+    "gust_step",
+    "Wind",
+    "gimbal_state",
+    "camera_pose",
+    "detect_touchdown",
+]
+
+
+def _validate(obj) -> None:
+    for f in obj.__dataclass_fields__.values():
+        _check_range(f.name, getattr(obj, f.name), f.metadata)
+
+
+# --------------------------------------------------------------------------- config
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Quadrotor plant parameters; sources in each doc."""
+
+    rate_hz: float = param(400.0, ge=200.0, le=100_000.0,
+                           doc="[Hz] fixed RK4 integration rate (>= 200 Hz, the estimator rate)")
+    g: float = param(9.81, gt=0.0, doc="[m/s^2] gravity")
+    tau_attitude: float = param(0.1, gt=0.0, le=5.0,
+                                doc="[s] roll/pitch first-order time constant of the autopilot's attitude loop "
+                                    "(chosen: 0.1 s, typical of a DJI M100-class vehicle)")
+    tau_yaw: float = param(0.2, gt=0.0, le=10.0, doc="[s] yaw first-order time constant (chosen)")
+    yaw_rate_max_deg: float = param(150.0, gt=0.0, le=2000.0,
+                                    doc="[deg/s] yaw-rate limit (DJI M100 specification: 150 deg/s)")
+    max_tilt_deg: float = param(60.0, gt=0.0, lt=90.0,
+                                doc="[deg] tilt limit of the commanded attitude (= the planner's 60 deg pitch "
+                                    "bound and scenes.quadrotor.MAX_TILT)")
+    thrust_min: float = param(0.0, ge=0.0, doc="[m/s^2] least thrust acceleration (the planner's a_z >= 0)")
+    thrust_max: float = param(20.0, gt=0.0, le=200.0,
+                              doc="[m/s^2] most thrust acceleration: about 2 g, the planner's a_z <= 20")
+    drag_xy: float = param(0.5, ge=0.0, le=10.0,
+                           doc="[1/s] linear drag on the horizontal air speed (0.5: a public prototype of "
+                               "the authors' planner; the paper prints none)")
+    drag_z: float = param(0.2, ge=0.0, le=10.0, doc="[1/s] linear drag on the vertical air speed (0.2, as drag_xy)")
+
+    def __post_init__(self):
+        _validate(self)
+        if self.thrust_min >= self.thrust_max:
+            raise ValueError(f"thrust_min ({self.thrust_min}) must be below thrust_max ({self.thrust_max})")
+
+
+@dataclass(frozen=True)
+class WindConfig:
+    """Mean wind and Gauss-Markov gusts (zero by default: calm)."""
+
+    mean_W: tuple[float, float, float] = param((0.0, 0.0, 0.0), ge=-50.0, le=50.0, doc="[m/s] mean wind velocity in W")
+    gust_sigma: tuple[float, float, float] = param((0.0, 0.0, 0.0), ge=0.0, le=30.0,
+                                                   doc="[m/s] stationary gust std per W axis")
+    gust_tau: float = param(2.0, gt=0.0, le=600.0, doc="[s] gust correlation time (chosen)")
+
+    def __post_init__(self):
+        _validate(self)
+
+
+@dataclass(frozen=True)
+class GimbalConfig:
+    """Two-axis stabilising gimbal: joint limits relative to the body."""
+
+    roll_limit_deg: float = param(30.0, ge=0.0, le=180.0, doc="[deg] |joint roll| limit (chosen: +-30 deg)")
+    pitch_limit_deg: float = param(30.0, ge=0.0, le=180.0, doc="[deg] |joint pitch| limit (chosen: +-30 deg)")
+
+    def __post_init__(self):
+        _validate(self)
+
+
+@dataclass(frozen=True)
+class TouchdownConfig:
+    """Touchdown geometry and success limits."""
+
+    gear_height: float = param(0.2, ge=0.0, le=2.0,
+                               doc="[m] body origin to the bottom of the landing gear (chosen, M100-class gear)")
+    max_descent_speed: float = param(1.0, gt=0.0,
+                                     doc="[m/s] largest vertical speed relative to the deck at contact (chosen: "
+                                         "1 m/s, a firm but safe touchdown for skid gear)")
+    max_horizontal_speed: float = param(1.0, gt=0.0,
+                                        doc="[m/s] largest horizontal speed relative to the deck (chosen: above it "
+                                            "the skids slide or tip)")
+    max_tilt_deg: float = param(20.0, gt=0.0, lt=90.0,
+                                doc="[deg] largest tilt at contact (chosen: a skid lands first beyond about this)")
+    edge_margin: float = param(0.1, ge=0.0,
+                               doc="[m] the body origin must be this far inside the deck edges (chosen: about the "
+                                   "half-width of a skid footprint hanging over)")
+
+    def __post_init__(self):
+        _validate(self)
+
+
+# --------------------------------------------------------------------------- state / command
+
+
+def _ro(a, n: int, name: str) -> np.ndarray:
+    a = np.array(a, dtype=float).reshape(-1)
+    if a.shape != (n,):
+        raise ValueError(f"{name}: expected {n} values, got shape {a.shape}")
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class QuadState:
+    """Plant state at time ``t`` [s]: body origin ``p_W`` (3,) [m] and velocity
+    ``v_W`` (3,) [m/s] in W, attitude ``rpy`` (3,) [rad] (Z-Y-X: ``R_WB =
+    rpy_to_R(*rpy)``), and the thrust acceleration applied over the last step
+    ``thrust`` [m/s^2] (for logs)."""
+
+    t: float
+    p_W: np.ndarray
+    v_W: np.ndarray
+    rpy: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    thrust: float = 0.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "p_W", _ro(self.p_W, 3, "QuadState.p_W"))
+        object.__setattr__(self, "v_W", _ro(self.v_W, 3, "QuadState.v_W"))
+        object.__setattr__(self, "rpy", _ro(self.rpy, 3, "QuadState.rpy"))
+
+    @staticmethod
+    def hover(p_W, yaw: float = 0.0, t: float = 0.0, v_W=(0.0, 0.0, 0.0), g: float = 9.81) -> "QuadState":
+        """A level state at ``p_W`` with heading ``yaw`` (and velocity ``v_W``)."""
+        return QuadState(t, p_W, v_W, (0.0, 0.0, yaw), g)
+
+    @property
+    def R_WB(self) -> np.ndarray:
+        return frames.rpy_to_R(*self.rpy)
+
+    @property
+    def T_WB(self) -> np.ndarray:
+        return frames.make_T(self.R_WB, self.p_W)
+
+    @property
+    def yaw(self) -> float:
+        return float(self.rpy[2])
+
+    @property
+    def tilt(self) -> float:
+        """Angle [rad] between body z and world z."""
+        return math.acos(max(-1.0, min(1.0, math.cos(self.rpy[0]) * math.cos(self.rpy[1]))))
+
+
+@dataclass(frozen=True)
+class AttitudeCommand:
+    """Autopilot setpoint: ``roll``, ``pitch`` [rad] (Z-Y-X Euler, FLU), collective
+    ``thrust`` acceleration [m/s^2] along body z, and either an absolute ``yaw``
+    [rad] or, when ``yaw_rate`` [rad/s] is not None, a yaw rate."""
+
+    roll: float
+    pitch: float
+    thrust: float
+    yaw: float = 0.0
+    yaw_rate: float | None = None
+
+    @property
+    def tilt(self) -> float:
+        return math.acos(max(-1.0, min(1.0, math.cos(self.roll) * math.cos(self.pitch))))
+
+
+def limit_tilt(roll: float, pitch: float, max_tilt: float) -> tuple[float, float]:
+    """(roll, pitch) [rad] with the total tilt limited to ``max_tilt`` [rad].
+
+    The thrust direction in the yaw frame, ``[cos r sin p, -sin r, cos r cos p]``,
+    is rotated towards vertical keeping its azimuth, then converted back
+    (``r = -asin(z_y)``, ``p = atan2(z_x, z_z)``).
+    """
+    cr = math.cos(roll)
+    zx, zy, zz = cr * math.sin(pitch), -math.sin(roll), cr * math.cos(pitch)
+    if zz >= math.cos(max_tilt):
+        return roll, pitch
+    h = math.hypot(zx, zy)
+    s = math.sin(max_tilt) / h if h > 0.0 else 0.0
+    zx, zy, zz = zx * s, zy * s, math.cos(max_tilt)
+    return -math.asin(max(-1.0, min(1.0, zy))), math.atan2(zx, zz)
+
+
+# --------------------------------------------------------------------------- dynamics
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _deriv(s: list[float], rc: float, pc: float, thrust: float, yaw_c: float, yaw_rate: float | None,
+           w: tuple[float, float, float], cfg: PlantConfig) -> list[float]:
+    r, p, y = s[6], s[7], s[8]
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    # z_B in W = Rz(y) Ry(p) Rx(r) e_z
+    bx = cy * sp * cr + sy * sr
+    by = sy * sp * cr - cy * sr
+    bz = cp * cr
+    ymax = math.radians(cfg.yaw_rate_max_deg)
+    if yaw_rate is None:
+        yd = _wrap(yaw_c - y) / cfg.tau_yaw
+    else:
+        yd = yaw_rate
+    yd = max(-ymax, min(ymax, yd))
+    return [
+        s[3], s[4], s[5],
+        thrust * bx - cfg.drag_xy * (s[3] - w[0]),
+        thrust * by - cfg.drag_xy * (s[4] - w[1]),
+        thrust * bz - cfg.g - cfg.drag_z * (s[5] - w[2]),
+        (rc - r) / cfg.tau_attitude,
+        (pc - p) / cfg.tau_attitude,
+        yd,
+    ]
+
+
+def derivative(state: QuadState, cmd: AttitudeCommand, cfg: PlantConfig,
+               wind_W=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """Time derivative (9,) of ``[p_W, v_W, rpy]`` under ``cmd`` (limits applied) and wind (3,) [m/s]."""
+    rc, pc = limit_tilt(cmd.roll, cmd.pitch, math.radians(cfg.max_tilt_deg))
+    thrust = min(max(cmd.thrust, cfg.thrust_min), cfg.thrust_max)
+    s = [*state.p_W, *state.v_W, *state.rpy]
+    w = tuple(float(x) for x in wind_W)
+    return np.array(_deriv(s, rc, pc, thrust, cmd.yaw, cmd.yaw_rate, w, cfg))
+
+
+def step(state: QuadState, cmd: AttitudeCommand, dt: float, cfg: PlantConfig = PlantConfig(),
+         wind_W=(0.0, 0.0, 0.0)) -> QuadState:
+    """Advance the plant by ``dt`` [s] holding ``cmd`` and the wind ``wind_W`` (3,) [m/s] in W.
+
+    RK4 over ``ceil(dt * rate_hz)`` equal sub-steps. The yaw is wrapped to [-pi, pi).
+    """
+    if not (math.isfinite(dt) and dt >= 0.0):
+        raise ValueError(f"step: dt must be a finite number >= 0, got {dt!r}")
+    for name in ("roll", "pitch", "thrust", "yaw"):
+        if not math.isfinite(getattr(cmd, name)):
+            raise ValueError(f"step: command {name} is not finite ({getattr(cmd, name)!r})")
+    if dt == 0.0:
+        return state
+    n = max(1, math.ceil(dt * cfg.rate_hz - 1e-9))
+    h = dt / n
+    rc, pc = limit_tilt(cmd.roll, cmd.pitch, math.radians(cfg.max_tilt_deg))
+    thrust = min(max(cmd.thrust, cfg.thrust_min), cfg.thrust_max)
+    yr = None if cmd.yaw_rate is None else float(cmd.yaw_rate)
+    w = tuple(float(x) for x in wind_W)
+    s = [*state.p_W, *state.v_W, *state.rpy]
+    for _ in range(n):
+        k1 = _deriv(s, rc, pc, thrust, cmd.yaw, yr, w, cfg)
+        k2 = _deriv([a + 0.5 * h * b for a, b in zip(s, k1)], rc, pc, thrust, cmd.yaw, yr, w, cfg)
+        k3 = _deriv([a + 0.5 * h * b for a, b in zip(s, k2)], rc, pc, thrust, cmd.yaw, yr, w, cfg)
+        k4 = _deriv([a + h * b for a, b in zip(s, k3)], rc, pc, thrust, cmd.yaw, yr, w, cfg)
+        s = [a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4)]
+    s[8] = _wrap(s[8])
+    return QuadState(state.t + dt, s[0:3], s[3:6], s[6:9], thrust)
+
+
+# --------------------------------------------------------------------------- wind
+
+
+def gust_step(gust_W: np.ndarray, dt: float, cfg: WindConfig, rng: np.random.Generator) -> np.ndarray:
+    """Exact step (3,) [m/s] of the first-order Gauss-Markov gust over ``dt`` [s]."""
+    a = math.exp(-dt / cfg.gust_tau)
+    sig = np.asarray(cfg.gust_sigma, dtype=float)
+    return np.asarray(gust_W, dtype=float) * a + sig * math.sqrt(max(0.0, 1.0 - a * a)) * rng.standard_normal(3)
+
+
+class Wind:
+    """Mean wind plus gusts; the gust starts from its stationary distribution.
+
+    ``advance(dt)`` moves the gust on and returns the wind velocity (3,) [m/s] in W
+    to hold over the next plant step.
+    """
+
+    def __init__(self, cfg: WindConfig, rng: np.random.Generator):
+        self.cfg = cfg
+        self._rng = rng
+        self.gust_W = np.asarray(cfg.gust_sigma, dtype=float) * rng.standard_normal(3)
+
+    @property
+    def velocity_W(self) -> np.ndarray:
+        return np.asarray(self.cfg.mean_W, dtype=float) + self.gust_W
+
+    def advance(self, dt: float) -> np.ndarray:
+        self.gust_W = gust_step(self.gust_W, dt, self.cfg, self._rng)
+        return self.velocity_W
+
+
+# --------------------------------------------------------------------------- gimbal
+
+
+@dataclass(frozen=True, eq=False)
+class GimbalState:
+    """Gimbal joint angles [rad] relative to the body (``R_BG = Rx(joint_roll)
+    Ry(joint_pitch)``, zero at zero body tilt), whether a joint is at its limit,
+    ``R_BG`` (3, 3), and the camera link's residual attitude relative to BP as
+    (``level_roll``, ``level_pitch``) [rad] in :mod:`alight.estimation.chain`'s
+    convention: exact for the optical axis (``R_BPG e_z``), zero while unsaturated."""
+
+    joint_roll: float
+    joint_pitch: float
+    saturated: bool
+    R_BG: np.ndarray
+    level_roll: float
+    level_pitch: float
+
+
+def gimbal_state(R_WB: np.ndarray, cfg: GimbalConfig = GimbalConfig()) -> GimbalState:
+    """Joint angles that keep the camera level for body attitude ``R_WB`` (3, 3), within limits."""
+    r, p, y = frames.R_to_rpy(R_WB)
+    lr, lp = math.radians(cfg.roll_limit_deg), math.radians(cfg.pitch_limit_deg)
+    jr = min(max(-r, -lr), lr)
+    jp = min(max(-p, -lp), lp)
+    sat = abs(jr + r) > 1e-12 or abs(jp + p) > 1e-12
+    R_BG = frames.rot_x(jr) @ frames.rot_y(jp)
+    if sat:
+        R_BPG = frames.rot_z(-y) @ np.asarray(R_WB, dtype=float) @ R_BG
+        z = R_BPG[:, 2]
+        level_roll, level_pitch = -math.asin(max(-1.0, min(1.0, z[1]))), math.atan2(z[0], z[2])
+    else:
+        level_roll = level_pitch = 0.0
+    return GimbalState(jr, jp, sat, R_BG, level_roll, level_pitch)
+
+
+def camera_pose(T_WB: np.ndarray, gimbal: GimbalState, mount: _quad.CameraMountConfig) -> np.ndarray:
+    """Camera pose ``T_WC`` (4, 4) = ``T_WB @ T_BG @ T_GC`` with the gimbal pivot at
+    ``mount.p_BG`` (fixed in B) and ``R_GC`` of :func:`alight.scenes.quadrotor.R_GC`.
+    A body-fixed mount (``mount.mount == "body"``) ignores the joint angles."""
+    R_BG = gimbal.R_BG if mount.mount == "gimbal" else np.eye(3)
+    T_BG = frames.make_T(R_BG, np.asarray(mount.p_BG, dtype=float))
+    return np.asarray(T_WB, dtype=float) @ T_BG @ frames.make_T(_quad.R_GC(mount))
+
+
+# --------------------------------------------------------------------------- touchdown
+
+
+class DeckLike(Protocol):
+    """What touchdown needs of the platform's deck (``scenes.scenario.PlatformConfig`` fits)."""
+
+    deck_size: tuple[float, float]   # [m] length (along P x) and width (along P y)
+    deck_height: float               # [m] deck top above the ground (P's origin)
+
+
+@dataclass(frozen=True, eq=False)
+class Touchdown:
+    """A contact and its classification.
+
+    on_deck: the gear met the deck top (else the ground, beside the platform);
+    success: every limit held; reasons: why not (empty on success).
+    offset_P (2,) [m]: body origin relative to the tag/deck centre in P (x forward,
+    y left); v_rel_W (3,) [m/s]: body velocity relative to the deck point below it;
+    descent_speed = -v_rel_z [m/s]; horizontal_speed [m/s]; tilt [rad]; roll,
+    pitch [rad]; yaw_rel [rad]: body yaw relative to the platform heading;
+    penetration [m]: how far the gear is below the surface (integration step).
+    """
+
+    t: float
+    on_deck: bool
+    success: bool
+    reasons: tuple[str, ...]
+    offset_P: np.ndarray
+    v_rel_W: np.ndarray
+    descent_speed: float
+    horizontal_speed: float
+    tilt: float
+    roll: float
+    pitch: float
+    yaw_rel: float
+    penetration: float
+
+
+def detect_touchdown(state: QuadState, platform: PlatformState, deck: DeckLike,
+                     cfg: TouchdownConfig = TouchdownConfig()) -> Touchdown | None:
+    """Contact of the quadrotor's gear with the deck (or the ground), or None.
+
+    ``platform`` gives P's pose (origin on the ground under the deck centre,
+    heading ``theta``) and motion (speed ``v`` along the heading, yaw rate
+    ``omega``); the deck top is ``deck.deck_height`` above P's origin.
+    """
+    c, s = math.cos(platform.theta), math.sin(platform.theta)
+    d = np.array([state.p_W[0] - platform.x, state.p_W[1] - platform.y])
+    off = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
+    half_l, half_w = 0.5 * deck.deck_size[0], 0.5 * deck.deck_size[1]
+    over_deck = bool(abs(off[0]) <= half_l and abs(off[1]) <= half_w)
+    bottom = state.p_W[2] - cfg.gear_height
+    surface = deck.deck_height if over_deck else 0.0
+    if bottom > surface:
+        return None
+    # Deck-point velocity: v e_theta + omega x r (r from P's origin to the point).
+    v_deck = np.array([platform.v * c - platform.omega * d[1], platform.v * s + platform.omega * d[0], 0.0])
+    v_rel = np.asarray(state.v_W) - v_deck
+    descent = float(-v_rel[2])
+    horiz = float(math.hypot(v_rel[0], v_rel[1]))
+    tilt = state.tilt
+    reasons = []
+    if not over_deck:
+        reasons.append(f"off the deck: centre at ({off[0]:+.2f}, {off[1]:+.2f}) m in P, deck is "
+                       f"{deck.deck_size[0]:.2f} x {deck.deck_size[1]:.2f} m")
+    elif abs(off[0]) > half_l - cfg.edge_margin or abs(off[1]) > half_w - cfg.edge_margin:
+        reasons.append(f"on the deck edge: centre at ({off[0]:+.2f}, {off[1]:+.2f}) m, less than "
+                       f"{cfg.edge_margin:.2f} m inside")
+    if descent > cfg.max_descent_speed:
+        reasons.append(f"too hard: descent {descent:.2f} m/s > {cfg.max_descent_speed:.2f} m/s")
+    if horiz > cfg.max_horizontal_speed:
+        reasons.append(f"sliding: horizontal relative speed {horiz:.2f} m/s > {cfg.max_horizontal_speed:.2f} m/s")
+    if tilt > math.radians(cfg.max_tilt_deg):
+        reasons.append(f"tilted: {math.degrees(tilt):.1f} deg > {cfg.max_tilt_deg:.1f} deg")
+    off.setflags(write=False)
+    v_rel.setflags(write=False)
+    return Touchdown(t=state.t, on_deck=bool(over_deck), success=not reasons, reasons=tuple(reasons), offset_P=off,
+                     v_rel_W=v_rel, descent_speed=descent, horizontal_speed=horiz, tilt=tilt,
+                     roll=float(state.rpy[0]), pitch=float(state.rpy[1]),
+                     yaw_rel=float(_wrap(state.rpy[2] - platform.theta)), penetration=float(surface - bottom))

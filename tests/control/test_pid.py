@@ -1,0 +1,174 @@
+"""PID: closed-form steps, anti-windup, derivative filter; acceleration -> attitude; tracking."""
+
+import math
+
+import numpy as np
+import pytest
+
+from alight.config import ConfigError, from_dict
+from alight.control.pid import (
+    PIDGains,
+    PositionController,
+    PositionControllerConfig,
+    TargetState,
+    attitude_from_acceleration,
+    pid_init,
+    pid_step,
+)
+from alight.frames import rpy_to_R
+from alight.scenes import plant as PL
+from alight.scenes import quadrotor as Q
+
+G = 9.81
+
+
+def run(gains, errors, measurements, dt=0.01, rate_ff=0.0):
+    s = pid_init(1)
+    out = []
+    for e, y in zip(errors, measurements):
+        s, u = pid_step(s, gains, e, y, dt, rate_ff=rate_ff)
+        out.append(float(u[0]))
+    return s, np.array(out)
+
+
+def test_p_only_step_response_and_output_limit():
+    _, u = run(PIDGains(kp=2.0), [1.5] * 5, [0.0] * 5)
+    np.testing.assert_allclose(u, 3.0, atol=0)
+    _, u = run(PIDGains(kp=2.0, out_min=-1.0, out_max=2.5), [1.5, -4.0], [0.0, 0.0])
+    np.testing.assert_allclose(u, [2.5, -1.0], atol=0)
+
+
+def test_integral_ramps_in_closed_form():
+    kp, ki, dt, e = 0.5, 0.8, 0.01, 1.25
+    _, u = run(PIDGains(kp=kp, ki=ki), [e] * 100, [0.0] * 100, dt=dt)
+    k = np.arange(1, 101)
+    np.testing.assert_allclose(u, kp * e + ki * k * dt * e, rtol=1e-12)
+
+
+def test_integral_windup_is_clamped_at_the_limit():
+    g = PIDGains(kp=0.0, ki=2.0, i_limit=0.7)
+    s, u = run(g, [1.0] * 500, [0.0] * 500)
+    assert u.max() == pytest.approx(0.7, abs=1e-12)
+    assert u[-1] == pytest.approx(0.7, abs=1e-12)
+    assert g.ki * s.integral[0] == pytest.approx(0.7, abs=1e-12)
+    # 0.7 / (2 * 0.01) = 35 steps to reach it, linear before
+    np.testing.assert_allclose(u[:30], 2.0 * 0.01 * np.arange(1, 31), rtol=1e-12)
+
+
+def test_conditional_integration_freezes_while_saturated():
+    g = PIDGains(kp=1.0, ki=1.0, out_max=2.0, out_min=-2.0)
+    s, u = run(g, [5.0] * 300, [0.0] * 300)          # saturated from the first step
+    assert np.all(u == 2.0)
+    assert s.integral[0] == pytest.approx(0.0)        # kp e alone is past the limit: nothing integrated
+    s2, u2 = pid_step(s, g, -0.5, 0.0, 0.01)
+    assert u2[0] == pytest.approx(-0.5 + 1.0 * (-0.005))   # recovers at once: no wound-up integral
+    # Without the clamp a naive integral would have reached 15 (3 s at e = 5).
+
+
+def test_integral_separation_band():
+    g = PIDGains(kp=0.0, ki=1.0, i_band=1.0)
+    s, _ = run(g, [2.0] * 50, [0.0] * 50)
+    assert s.integral[0] == 0.0
+    s, _ = run(g, [0.5] * 50, [0.0] * 50)
+    assert s.integral[0] == pytest.approx(0.25)
+
+
+def test_derivative_of_filtered_measurement_step():
+    kd, tau, dt = 0.4, 0.05, 0.01
+    g = PIDGains(kp=0.0, kd=kd, tau_d=tau)
+    y = [0.0] + [1.0] * 20                             # first call initialises the filter: no kick
+    _, u = run(g, [0.0] * 21, y, dt=dt)
+    alpha = 1.0 - math.exp(-dt / tau)
+    k = np.arange(1, 21)
+    expected = -kd * alpha * (1 - alpha) ** (k - 1) / dt
+    assert u[0] == 0.0
+    np.testing.assert_allclose(u[1:], expected, rtol=1e-12)
+
+
+def test_derivative_of_a_ramp_settles_and_rate_feedforward_cancels_it():
+    dt, r = 0.01, 2.0
+    t = np.arange(200) * dt
+    _, u = run(PIDGains(kp=0.0, kd=1.0, tau_d=0.05), [0.0] * 200, r * t, dt=dt)
+    assert u[-1] == pytest.approx(-r, rel=1e-9)
+    _, u = run(PIDGains(kp=0.0, kd=1.0, tau_d=0.05), [0.0] * 200, r * t, dt=dt, rate_ff=r)
+    assert abs(u[-1]) < 1e-9
+    _, u = run(PIDGains(kp=0.0, kd=1.0, tau_d=0.0), [0.0] * 5, r * t[:5], dt=dt)   # unfiltered
+    np.testing.assert_allclose(u[1:], -r, rtol=1e-12)
+
+
+def test_gains_validate_through_config():
+    assert from_dict(PIDGains, {"kp": 2.0, "out_min": -1, "out_max": 1}).kp == 2.0
+    with pytest.raises(ConfigError, match="kd"):
+        from_dict(PIDGains, {"kd": -1.0})
+    with pytest.raises(ConfigError):
+        from_dict(PIDGains, {"out_min": 1.0, "out_max": 0.0})
+    with pytest.raises(ConfigError, match="xy.kp"):
+        from_dict(PositionControllerConfig, {"xy": {"kp": -1.0}})
+    partial = from_dict(PositionControllerConfig, {"xy": {"kp": 2.0}})
+    assert partial.xy.kp == 2.0 and partial.xy.kd == PositionControllerConfig().xy.kd == 3.0   # siblings kept
+    from alight.config import dumps_toml, loads_toml
+    cfg = PositionControllerConfig()
+    assert loads_toml(PositionControllerConfig, dumps_toml(cfg)) == cfg
+
+
+# ----------------------------------------------------------------- attitude conversion
+
+NODRAG = PositionControllerConfig(drag_xy=0.0, drag_z=0.0)
+
+
+def test_hover_and_signs_of_roll_and_pitch():
+    c = attitude_from_acceleration([0, 0, 0], 0.3, cfg=NODRAG)
+    assert (c.roll, c.pitch, c.thrust, c.yaw) == pytest.approx((0.0, 0.0, G, 0.3))
+    fwd = attitude_from_acceleration([1.0, 0, 0], 0.0, cfg=NODRAG)
+    assert fwd.pitch == pytest.approx(math.atan(1.0 / G)) and fwd.roll == pytest.approx(0.0)
+    left = attitude_from_acceleration([0, 1.0, 0], 0.0, cfg=NODRAG)
+    assert left.roll == pytest.approx(-math.atan(1.0 / G)) and left.pitch == pytest.approx(0.0)
+    # facing +y (yaw 90 deg) the same +y acceleration is forward: pitch
+    fy = attitude_from_acceleration([0, 1.0, 0], math.pi / 2, cfg=NODRAG)
+    assert fy.pitch == pytest.approx(math.atan(1.0 / G)) and fy.roll == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("a, yaw, v", [([1.0, -2.0, 0.5], 0.7, [0, 0, 0]), ([-3.0, 1.0, -1.0], -2.5, [4.0, -1.0, 0.5])])
+def test_thrust_vector_round_trip_and_quadrotor_convention(a, yaw, v):
+    cfg = PositionControllerConfig()
+    c = attitude_from_acceleration(a, yaw, v, cfg)
+    thrust_W = c.thrust * rpy_to_R(c.roll, c.pitch, c.yaw)[:, 2]
+    drag = np.array([cfg.drag_xy, cfg.drag_xy, cfg.drag_z]) * np.asarray(v)
+    np.testing.assert_allclose(thrust_W, np.asarray(a) + [0, 0, G] + drag, atol=1e-12)
+    # Same body z axis as scenes.quadrotor's construction (no drag there); the two
+    # differ only by a rotation about z_B: ours makes ``yaw`` the Z-Y-X Euler yaw
+    # (what the plant's rpy holds), theirs keeps x_B in the plane of z_B and the heading.
+    c0 = attitude_from_acceleration(a, yaw, cfg=NODRAG)
+    R0 = rpy_to_R(c0.roll, c0.pitch, c0.yaw)
+    R = Q.attitude_from_acceleration(np.asarray(a), yaw)
+    np.testing.assert_allclose(R0[:, 2], R[:, 2], atol=1e-12)
+    assert (R.T @ R0)[2, 2] == pytest.approx(1.0, abs=1e-12)
+    assert math.atan2(R0[1, 0], R0[0, 0]) == pytest.approx(yaw, abs=1e-12)
+
+
+def test_tilt_and_thrust_are_limited():
+    cfg = PositionControllerConfig(max_tilt_deg=30.0, thrust_max=12.0, drag_xy=0.0, drag_z=0.0)
+    c = attitude_from_acceleration([20.0, 0.0, 5.0], 0.0, cfg=cfg)
+    assert c.tilt == pytest.approx(math.radians(30.0))
+    assert c.thrust == 12.0                 # |t| = 14.81 / cos 30 deg = 17.1, clamped
+    down = attitude_from_acceleration([0.0, 0.0, -30.0], 0.0, cfg=cfg)
+    assert down.thrust == cfg.thrust_min and down.tilt == pytest.approx(0.0)
+
+
+# ----------------------------------------------------------------- closed loop
+
+
+def test_position_controller_tracks_a_5mps_target_in_the_plant():
+    pc, dt, h = PL.PlantConfig(), 0.01, math.radians(30.0)
+    target = lambda t: TargetState((5.0 * t * math.cos(h), 5.0 * t * math.sin(h), 0.5), h, 5.0)
+    off = np.array([0.0, 0.0, 3.0])
+    q = PL.QuadState.hover(target(0).point_W(off) + [-1.0, 0.5, 0.5], yaw=h, v_W=target(0).v_W)
+    ctrl = PositionController()
+    errs = []
+    for k in range(1000):
+        tg = target(k * dt)
+        cmd, _ = ctrl.update(dt, q.p_W, q.v_W, tg.point_W(off), tg.v_W, tg.a_W, yaw=tg.theta)
+        q = PL.step(q, cmd, dt, pc)
+        errs.append(np.linalg.norm(target((k + 1) * dt).point_W(off) - q.p_W))
+    assert max(errs[-200:]) < 0.05          # within 5 cm after 8 s
+    assert max(errs) < 1.6                  # no large overshoot on the way (start error 1.2 m)

@@ -1,0 +1,240 @@
+"""Quadrotor plant: closed-form flights, attitude response, limits, wind, gimbal, touchdown."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from alight.frames import rpy_to_R
+from alight.scenes.motion import PlatformState
+from alight.scenes.plant import (
+    AttitudeCommand,
+    GimbalConfig,
+    PlantConfig,
+    QuadState,
+    TouchdownConfig,
+    Wind,
+    WindConfig,
+    camera_pose,
+    detect_touchdown,
+    gimbal_state,
+    gust_step,
+    limit_tilt,
+    step,
+)
+from alight.scenes.quadrotor import CameraMountConfig
+from alight.scenes.scenario import PlatformConfig
+
+G = 9.81
+NO_DRAG = PlantConfig(drag_xy=0.0, drag_z=0.0)
+
+
+def fly(state, cmd, seconds, dt=0.01, cfg=PlantConfig(), wind=(0.0, 0.0, 0.0)):
+    out = [state]
+    for _ in range(int(round(seconds / dt))):
+        out.append(step(out[-1], cmd, dt, cfg, wind))
+    return out
+
+
+def test_hover_thrust_holds_position():
+    s0 = QuadState.hover([1.0, -2.0, 10.0], yaw=0.7)
+    traj = fly(s0, AttitudeCommand(0.0, 0.0, G, yaw=0.7), 2.0)
+    drift = max(np.linalg.norm(s.p_W - s0.p_W) for s in traj)
+    assert drift < 1e-3                       # the brief's 1 mm over 2 s
+    assert drift < 1e-12                      # in fact exact: nothing excites it
+    assert traj[-1].t == pytest.approx(2.0, abs=1e-9)
+
+
+def test_free_fall_without_drag_is_parabolic():
+    s0 = QuadState.hover([0.0, 0.0, 50.0], t=0.0)
+    traj = fly(s0, AttitudeCommand(0.0, 0.0, 0.0), 2.0, cfg=NO_DRAG)
+    for s in traj[::20]:
+        assert s.p_W[2] == pytest.approx(50.0 - 0.5 * G * s.t ** 2, abs=1e-9)   # RK4 is exact on a quadratic
+        assert s.v_W[2] == pytest.approx(-G * s.t, abs=1e-9)
+        np.testing.assert_allclose(s.p_W[:2], 0.0, atol=1e-12)
+
+
+def test_free_fall_with_linear_drag_matches_closed_form():
+    cfg = PlantConfig(drag_z=0.2)
+    c = cfg.drag_z
+    traj = fly(QuadState.hover([0.0, 0.0, 50.0]), AttitudeCommand(0.0, 0.0, 0.0), 2.0, cfg=cfg)
+    for s in traj[::25]:
+        t = s.t
+        v = -G / c * (1 - math.exp(-c * t))
+        z = 50.0 - G / c * t + G / c ** 2 * (1 - math.exp(-c * t))
+        assert s.v_W[2] == pytest.approx(v, abs=1e-9)
+        assert s.p_W[2] == pytest.approx(z, abs=1e-9)
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_attitude_first_order_time_constant(axis):
+    cfg = PlantConfig(tau_attitude=0.1)
+    target = 0.2
+    cmd = AttitudeCommand(target if axis == 0 else 0.0, target if axis == 1 else 0.0, G)
+    traj = fly(QuadState.hover([0, 0, 10]), cmd, 0.5, dt=0.005, cfg=cfg)
+    for s in traj[1::10]:
+        expected = target * (1.0 - math.exp(-s.t / cfg.tau_attitude))
+        assert s.rpy[axis] == pytest.approx(expected, abs=1e-8)
+    # The 63.2 % point is at t = tau.
+    at_tau = traj[20]
+    assert at_tau.t == pytest.approx(0.1)
+    assert at_tau.rpy[axis] / target == pytest.approx(1 - math.exp(-1), abs=1e-8)
+
+
+def test_tilt_and_thrust_limits():
+    cfg = PlantConfig(max_tilt_deg=30.0, thrust_max=15.0)
+    s = fly(QuadState.hover([0, 0, 10]), AttitudeCommand(1.2, 1.2, 100.0), 2.0, cfg=cfg)[-1]
+    assert s.tilt == pytest.approx(math.radians(30.0), abs=1e-6)
+    assert s.thrust == 15.0
+    s2 = step(QuadState.hover([0, 0, 10]), AttitudeCommand(0.0, 0.0, -5.0), 0.01, cfg)
+    assert s2.thrust == 0.0                   # clamped to thrust_min
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.floats(0.1, 1.4))
+def test_limit_tilt_keeps_azimuth_and_bounds_tilt(roll, pitch, max_tilt):
+    r, p = limit_tilt(roll, pitch, max_tilt)
+    z0 = rpy_to_R(roll, pitch, 0.0)[:, 2]
+    z1 = rpy_to_R(r, p, 0.0)[:, 2]
+    assert math.acos(min(1.0, z1[2])) <= max_tilt + 1e-9
+    if z0[2] >= math.cos(max_tilt):
+        assert (r, p) == (roll, pitch)
+    elif math.hypot(z0[0], z0[1]) > 1e-6:
+        # same horizontal direction of the thrust
+        assert math.atan2(z1[1], z1[0]) == pytest.approx(math.atan2(z0[1], z0[0]), abs=1e-9)
+
+
+def test_yaw_takes_the_short_way_and_rate_mode_integrates():
+    cfg = PlantConfig(tau_yaw=0.2, yaw_rate_max_deg=1000.0)
+    s = fly(QuadState.hover([0, 0, 10], yaw=3.0), AttitudeCommand(0, 0, G, yaw=-3.0), 0.05, cfg=cfg)
+    # error wraps to +0.283 rad: yaw increases through +pi
+    assert s[1].yaw > 3.0
+    end = fly(s[-1], AttitudeCommand(0, 0, G, yaw=-3.0), 3.0, cfg=cfg)[-1]
+    assert end.yaw == pytest.approx(-3.0, abs=1e-4)
+    cfg2 = PlantConfig(yaw_rate_max_deg=45.0)
+    r = fly(QuadState.hover([0, 0, 10]), AttitudeCommand(0, 0, G, yaw_rate=2.0), 1.0, cfg=cfg2)[-1]
+    assert r.yaw == pytest.approx(math.radians(45.0), abs=1e-9)   # clamped rate for 1 s
+
+
+def test_substeps_make_the_step_size_irrelevant():
+    cmd = AttitudeCommand(0.1, -0.2, 11.0, yaw=0.5)
+    s0 = QuadState.hover([0, 0, 10])
+    a = fly(s0, cmd, 0.4, dt=0.02)[-1]        # 8 RK4 sub-steps per call at 400 Hz
+    b = fly(s0, cmd, 0.4, dt=0.0025)[-1]      # 1 sub-step per call: the same grid
+    np.testing.assert_allclose(a.p_W, b.p_W, atol=1e-12)
+    fine = fly(s0, cmd, 0.4, dt=0.0025, cfg=PlantConfig(rate_hz=4000.0))[-1]
+    np.testing.assert_allclose(a.p_W, fine.p_W, atol=1e-7)   # RK4 at 400 Hz is converged
+
+
+def test_constant_wind_drags_a_level_hover():
+    cfg = PlantConfig(drag_xy=0.5)
+    w = (3.0, -1.0, 0.0)
+    s = fly(QuadState.hover([0, 0, 10]), AttitudeCommand(0, 0, G), 2.0, cfg=cfg, wind=w)[-1]
+    expected = np.array(w[:2]) * (1 - math.exp(-0.5 * 2.0))
+    np.testing.assert_allclose(s.v_W[:2], expected, atol=1e-9)
+
+
+def test_gusts_are_seeded_and_have_the_stationary_std(rng):
+    cfg = WindConfig(mean_W=(2.0, 0.0, 0.0), gust_sigma=(1.0, 0.5, 0.2), gust_tau=0.5)
+    w = Wind(cfg, rng)
+    v = np.array([w.advance(0.05) for _ in range(20000)])
+    np.testing.assert_allclose(v.mean(axis=0), [2.0, 0.0, 0.0], atol=0.1)
+    np.testing.assert_allclose(v.std(axis=0), cfg.gust_sigma, rtol=0.1)
+    a = gust_step(np.zeros(3), 0.1, cfg, np.random.default_rng(7))
+    b = gust_step(np.zeros(3), 0.1, cfg, np.random.default_rng(7))
+    np.testing.assert_array_equal(a, b)
+
+
+# ----------------------------------------------------------------- gimbal
+
+
+def test_gimbal_is_zero_when_level_and_compensates_within_limits():
+    g0 = gimbal_state(rpy_to_R(0.0, 0.0, 1.0))
+    assert (g0.joint_roll, g0.joint_pitch, g0.saturated) == (0.0, 0.0, False)
+    r, p = math.radians(10), math.radians(-15)
+    R_WB = rpy_to_R(r, p, 0.4)
+    g = gimbal_state(R_WB)
+    assert g.joint_roll == pytest.approx(-r) and g.joint_pitch == pytest.approx(-p)
+    assert not g.saturated and g.level_roll == 0.0 and g.level_pitch == 0.0
+    from alight.frames import make_T
+    T_WC = camera_pose(make_T(R_WB, [0, 0, 5]), g, CameraMountConfig())
+    np.testing.assert_allclose(T_WC[:3, 2], [0, 0, -1], atol=1e-12)    # optical axis straight down
+
+
+def test_gimbal_saturates_and_reports_the_residual_tilt():
+    cfg = GimbalConfig(roll_limit_deg=30.0, pitch_limit_deg=30.0)
+    R_WB = rpy_to_R(0.0, math.radians(40.0), 0.0)      # nose down 40 deg
+    g = gimbal_state(R_WB, cfg)
+    assert g.saturated and g.joint_pitch == pytest.approx(-math.radians(30.0))
+    assert g.level_pitch == pytest.approx(math.radians(10.0), abs=1e-12)
+    from alight.frames import make_T
+    T_WC = camera_pose(make_T(R_WB), g, CameraMountConfig())
+    axis = T_WC[:3, 2]
+    assert math.degrees(math.acos(-axis[2])) == pytest.approx(10.0, abs=1e-9)
+    # Consistent with estimation.chain's R_BPG = Rx(roll) Ry(pitch) for the optical axis.
+    from alight.estimation.chain import GimbalAngles, R_BPG_from_angles
+    R_chain = R_BPG_from_angles(GimbalAngles(g.level_roll, g.level_pitch))
+    np.testing.assert_allclose(R_chain[:, 2], (R_WB @ g.R_BG)[:, 2], atol=1e-12)
+
+
+# ----------------------------------------------------------------- touchdown
+
+DECK = PlatformConfig(deck_size=(1.2, 1.0), deck_height=0.5)
+TD = TouchdownConfig(gear_height=0.2, max_descent_speed=1.0, max_horizontal_speed=1.0, max_tilt_deg=20.0,
+                     edge_margin=0.1)
+
+
+def platform(theta=0.0, v=5.0, omega=0.0):
+    return PlatformState(t=3.0, x=10.0, y=-2.0, theta=theta, v=v, omega=omega)
+
+
+def quad_on(ps, off_P=(0.0, 0.0), z=0.69, v_rel=(0.0, 0.0, -0.5), rpy=(0.0, 0.0, 0.0)):
+    c, s = math.cos(ps.theta), math.sin(ps.theta)
+    p = [ps.x + c * off_P[0] - s * off_P[1], ps.y + s * off_P[0] + c * off_P[1], z]
+    v = [ps.v * c + v_rel[0], ps.v * s + v_rel[1], v_rel[2]]
+    return QuadState(ps.t, p, v, rpy)
+
+
+def test_no_contact_above_the_deck():
+    assert detect_touchdown(quad_on(platform(), z=0.71), platform(), DECK, TD) is None
+
+
+def test_soft_centred_landing_on_a_moving_deck_succeeds():
+    ps = platform(theta=0.6)
+    td = detect_touchdown(quad_on(ps, off_P=(0.1, -0.05), rpy=(0.0, 0.1, 0.7)), ps, DECK, TD)
+    assert td is not None and td.on_deck and td.success and td.reasons == ()
+    np.testing.assert_allclose(td.offset_P, [0.1, -0.05], atol=1e-12)
+    assert td.descent_speed == pytest.approx(0.5)
+    assert td.horizontal_speed == pytest.approx(0.0, abs=1e-12)   # moving with the deck
+    assert td.yaw_rel == pytest.approx(0.1)
+    assert td.penetration == pytest.approx(0.01)
+
+
+@pytest.mark.parametrize("kwargs, word", [
+    ({"v_rel": (0.0, 0.0, -1.5)}, "too hard"),
+    ({"rpy": (0.0, math.radians(25.0), 0.0)}, "tilted"),
+    ({"v_rel": (1.2, 0.5, -0.3)}, "sliding"),
+    ({"off_P": (0.55, 0.0)}, "edge"),
+])
+def test_failed_touchdowns_say_why(kwargs, word):
+    ps = platform()
+    td = detect_touchdown(quad_on(ps, **kwargs), ps, DECK, TD)
+    assert td is not None and td.on_deck and not td.success
+    assert len(td.reasons) == 1 and word in td.reasons[0]
+
+
+def test_missing_the_deck_lands_on_the_ground():
+    ps = platform()
+    assert detect_touchdown(quad_on(ps, off_P=(0.0, 0.8), z=0.5), ps, DECK, TD) is None   # beside, in the air
+    td = detect_touchdown(quad_on(ps, off_P=(0.0, 0.8), z=0.19), ps, DECK, TD)
+    assert td is not None and not td.on_deck and not td.success and "off the deck" in td.reasons[0]
+
+
+def test_turning_deck_velocity_includes_rotation():
+    ps = platform(theta=0.0, v=0.0, omega=1.0)
+    # 0.4 m ahead of the turn centre the deck moves left at 0.4 m/s
+    q = QuadState(ps.t, [ps.x + 0.4, ps.y, 0.69], [0.0, 0.4, -0.3])
+    td = detect_touchdown(q, ps, DECK, TD)
+    assert td.horizontal_speed == pytest.approx(0.0, abs=1e-12) and td.success
