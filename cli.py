@@ -173,6 +173,25 @@ def cmd_detect(args) -> int:
     return 0
 
 
+def cmd_estimate(args) -> int:
+    from .estimation import EstimateConfig, run_estimate
+    from .estimation.run import ScoresNotFoundError
+
+    cfg = _config_or_default(EstimateConfig, args.config)
+    try:
+        m = run_estimate(args.path, args.variant, args.out, cfg, progress=not args.quiet)
+    except ScoresNotFoundError as e:
+        raise ConfigError("", str(e)) from e
+    print(m["summary_text"])
+    return 0
+
+
+def _config_or_default(cls, path):
+    from . import config as _config
+
+    return _config.load_toml(cls, path) if path else cls()
+
+
 def cmd_land(args) -> int:
     import dataclasses
 
@@ -283,6 +302,18 @@ def build_parser() -> argparse.ArgumentParser:
     de.add_argument("--json", action="store_true", help="print the detections as a JSON list")
     de.add_argument("--overlay", help="write the image with the detections drawn to this PNG")
     de.set_defaults(func=cmd_detect)
+
+    es = sub.add_parser("estimate", help="run the measurement chain and EKF over a scored dataset",
+                        description="Turn a scored variant's detections into target estimates (camera -> gimbal -> "
+                                    "body-planar -> world, then the two-wheel EKF at 200 Hz) and score them against the "
+                                    "platform's true state: `alight estimate scores/sweep --variant invariant+window "
+                                    "--out est/sweep`.")
+    es.add_argument("path", help="scores folder (from `alight score`) or dataset folder (uses DATASET/scores)")
+    es.add_argument("--variant", required=True, help="the scored detector variant to use")
+    es.add_argument("--out", required=True, help="output folder")
+    es.add_argument("--config", help="EstimateConfig TOML (EKF noise, measurement model, latency)")
+    es.add_argument("--quiet", action="store_true", help="no progress bar")
+    es.set_defaults(func=cmd_estimate)
 
     la = sub.add_parser("land", help="fly a closed-loop landing with Mitsuba in the loop",
                         description="Closed loop: every camera frame rendered by Mitsuba from the true state, detected, "

@@ -1,33 +1,47 @@
-"""Benchmark of the target EKF (alight.estimation.ekf); prints a table.
+"""Benchmark of the target EKF (alight.estimation.ekf / .fast); prints a table.
 
-1. Step time: one predict (dt = 5 ms) + one update of our pure-numpy functions vs
-   the same filter on filterpy's stock ``ExtendedKalmanFilter`` (our model plugged
-   into its predict/update), measured in the same run on the same inputs.
-2. Real-time factor of the 200 Hz filter: ``TargetEKF`` ticked at 200 Hz
-   (``predict_to`` + ``estimate`` every tick, an update every 10th) over a 10 m/s,
-   20 m radius circle with 20 Hz, 5 cm measurements, vs the filterpy variant
-   driven the same way. Measurements are generated before timing.
-3. Accuracy on that run: RMSE of the 3-D position and of the speed over every
-   200 Hz estimate after a 5 s burn-in, on time (the targets) and, for
-   information, with a 60 ms detection delay (applied at capture time, but the
-   estimate at t then only holds measurements up to t - 60 ms).
-4. For scale: the real-time factor a 200 Hz filter could reach if each tick cost
-   only one ``F @ P @ F.T`` on this machine.
+1. Step time: one predict (dt = 5 ms) + one update, on the same inputs, for
+   (a) the compiled kernels in a compiled loop (no Python at all), (b) the compiled
+   kernels called from Python (``fast.predict`` / ``fast.update``, which copy their
+   inputs), (c) the pure-numpy reference ``ekf_predict`` / ``ekf_update`` and
+   (d) filterpy's stock ``ExtendedKalmanFilter`` with our model plugged in.
+2. Real-time factor (simulated seconds per wall second) of the 200 Hz filter over
+   a 10 m/s, 20 m radius circle with 20 Hz, 5 cm measurements (made before timing).
+   Loops, each with ``TargetEKF``'s full bookkeeping (delay buffer, gating,
+   lost-target timer):
 
-Timings are the best of ``--repeat`` runs (the machine may be shared).
-Usage: ``python bench/bench_ekf.py [--sim-s 60] [--steps 5000] [--repeat 3] [--seed 0]``
+   * ``A`` (the target): ``predict_to`` every 5 ms tick + ``update`` every 10th tick;
+   * ``A + estimate``: as A, and ``estimate()`` read at every tick (what a 200 Hz
+     controller would do);
+   * ``update only``: ``update`` at 20 Hz and nothing between; the filter still
+     steps every 5 ms, inside one compiled call per measurement;
+   * the same loop A on the numpy backend, and filterpy driven the same way
+     (``predict(5 ms)`` every tick, ``update`` every 10th; no bookkeeping);
+   * ``compiled loop``: the kernels alone in one compiled loop (a bound).
+
+3. Accuracy on that run (numba backend; the numpy backend must agree): RMSE of the
+   3-D position and of the speed over every 200 Hz estimate after a 5 s burn-in, on
+   time (the targets) and, for information, with a 60 ms detection delay (applied at
+   capture time, but the estimate at t then only holds measurements up to t - 60 ms).
+
+Timings are the best of ``--repeat`` runs (the machine may be shared: a loaded
+2-core machine gives 1.5-2x worse numbers than an idle one).
+Usage: ``python bench/bench_ekf.py [--sim-s 60] [--steps 5000] [--repeat 5] [--seed 0]``
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import platform
 import time
 
+import numba
 import numpy as np
 
 from alight.estimation import ekf as E
+from alight.estimation import fast
 from alight.estimation.ekf import EKFConfig, TargetEKF, ekf_predict, ekf_update
 
 V, RADIUS, SIGMA, MEAS_HZ, BURN_S = 10.0, 20.0, 0.05, 20.0, 5.0
@@ -43,84 +57,158 @@ def best_of(repeat: int, fn) -> float:
     return min(fn() for _ in range(repeat))
 
 
-def bench_steps(steps: int, repeat: int, rng: np.random.Generator) -> tuple[float, float]:
-    """Seconds per predict+update: (ours, filterpy)."""
+@numba.njit(cache=False)
+def _compiled_steps(s, zs, dt, qv, qw, qz, R, gate):
+    """predict + update per row of zs, all compiled (the kernels TargetEKF runs)."""
+    for k in range(zs.shape[0]):
+        fast._predict_s(s, 0, dt, qv, qw, qz)
+        fast._update_s(s, 0, zs[k], R, gate)
+
+
+@numba.njit(cache=False)
+def _compiled_filter(s, zs, every, dt, qv, qw, qz, R, gate):
+    """The 200 Hz loop in one compiled call: predict every tick, update every ``every``-th."""
+    for k in range(zs.shape[0]):
+        fast._predict_s(s, 0, dt, qv, qw, qz)
+        if (k + 1) % every == 0:
+            fast._update_s(s, 0, zs[k], R, gate)
+
+
+def bench_steps(steps: int, repeat: int, rng: np.random.Generator) -> dict:
+    """Seconds per predict+update for each implementation (section 1)."""
     cfg = EKFConfig()
     q, R = cfg.q, cfg.R
     x0 = np.array([0.0, 0.0, 0.0, 0.3, 10.0, 0.5, 0.0])
     P0 = np.diag([0.01, 0.01, 0.01, 0.01, 0.1, 0.01, 0.01])
-    zs = [x0[:3] + rng.normal(0, SIGMA, 3) for _ in range(steps)]
+    zs = np.array([x0[:3] + rng.normal(0, SIGMA, 3) for _ in range(steps)])
+    zl = list(zs)
     dt = 1.0 / cfg.rate_hz
+    gate = E.chi2_3dof_ppf(cfg.gate_probability)
+    s0 = np.concatenate([x0, P0.ravel()])
+    _compiled_steps(s0.copy(), zs[:2], dt, *q, R, gate)       # compile before timing
 
-    def ours():
-        x, P = x0, P0
+    def compiled():
+        s = s0.copy()
         t0 = time.perf_counter()
-        for z in zs:
-            x, P = ekf_predict(x, P, dt, q)
-            x, P, _ = ekf_update(x, P, z, R)
+        _compiled_steps(s, zs, dt, *q, R, gate)
         return (time.perf_counter() - t0) / steps
 
-    def theirs():
+    def from_python():
+        x, P = x0, P0
+        t0 = time.perf_counter()
+        for z in zl:
+            x, P = fast.predict(x, P, dt, q)
+            x, P, _, _ = fast.update(x, P, z, R, gate)
+        return (time.perf_counter() - t0) / steps
+
+    def numpy_ref():
+        x, P = x0, P0
+        t0 = time.perf_counter()
+        for z in zl:
+            x, P = ekf_predict(x, P, dt, q)
+            x, P, _ = ekf_update(x, P, z, R, gate)
+        return (time.perf_counter() - t0) / steps
+
+    def filterpy():
         f = E.FilterpyTargetEKF(q, R=R, x=x0, P=P0)
         t0 = time.perf_counter()
-        for z in zs:
+        for z in zl:
             f.predict(dt)
             f.update(z)
         return (time.perf_counter() - t0) / steps
 
-    return best_of(repeat, ours), best_of(repeat, theirs)
-
-
-def floor_matmul(steps: int) -> float:
-    """Seconds for the single operation every covariance predict needs, F @ P @ F.T."""
-    F, P = np.eye(7), np.eye(7)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        F @ P @ F.T
-    return (time.perf_counter() - t0) / steps
+    fast.predict(x0, P0, dt, q)
+    fast.update(x0, P0, zl[0], R, gate)
+    return {"compiled": best_of(repeat, compiled), "numba_py": best_of(repeat, from_python),
+            "numpy": best_of(repeat, numpy_ref), "filterpy": best_of(repeat, filterpy)}
 
 
 def make_measurements(sim_s: float, rng: np.random.Generator):
+    """(n ticks, h [s], {tick: z (3,)}) for a 200 Hz run with 20 Hz measurements."""
     h = 1.0 / 200.0
     n = int(round(sim_s / h))
     every = int(round(200.0 / MEAS_HZ))
     return n, h, {k: circle(k * h)[0] + rng.normal(0, SIGMA, 3) for k in range(every, n + 1, every)}
 
 
-def run_ours(n, h, meas, delay_ticks=0, collect=False):
-    """Drive TargetEKF at 200 Hz; measurement k delivered delay_ticks later. Returns (wall s, errors)."""
-    f = TargetEKF()
+def _schedule(n, h, meas, delay_ticks=0):
+    """[(t, (t_capture, z) or None)] per tick: measurement k delivered delay_ticks later."""
+    inbox = {k + delay_ticks: (k * h, z) for k, z in meas.items()}
+    return [(k * h, inbox.get(k)) for k in range(1, n + 1)]
+
+
+def run_loop(cfg: EKFConfig, sched, read_every_tick: bool, collect=False):
+    """Loop A (optionally reading the estimate every tick). Returns (wall s, errors)."""
+    f = TargetEKF(cfg)
+    f.predict_to(0.0)
+    f.update(0.0, circle(0.0)[0])     # warm: first calls load compiled code from numba's cache
+    f = TargetEKF(cfg)
     errs = []
-    inbox = {}
-    for k, z in meas.items():
-        inbox[k + delay_ticks] = (k * h, z)
+    predict_to, update, estimate = f.predict_to, f.update, f.estimate
     t0 = time.perf_counter()
-    for k in range(1, n + 1):
-        t = k * h
-        f.predict_to(t)
-        m = inbox.get(k)
-        if m is not None:
-            f.update(m[0], m[1])
-        e = f.estimate()
-        if collect and e is not None and t > BURN_S:
-            p, v = circle(t)
-            errs.append((float(np.sum((e.p_W - p) ** 2)), (e.v - v) ** 2))
+    if collect:
+        for t, m in sched:
+            predict_to(t)
+            if m is not None:
+                update(m[0], m[1])
+            e = estimate()
+            if e is not None and t > BURN_S:
+                p, v = circle(t)
+                errs.append((float(np.sum((e.p_W - p) ** 2)), (e.v - v) ** 2))
+    elif read_every_tick:
+        for t, m in sched:
+            predict_to(t)
+            if m is not None:
+                update(m[0], m[1])
+            estimate()
+    else:
+        for t, m in sched:
+            predict_to(t)
+            if m is not None:
+                update(m[0], m[1])
     wall = time.perf_counter() - t0
     return wall, np.array(errs)
 
 
-def run_filterpy(n, h, meas):
-    """The filterpy variant driven the same way (initialised at the truth, no gating)."""
+def run_update_only(cfg: EKFConfig, sched):
+    """Only the 20 Hz updates (the filter predicts in 5 ms steps inside each)."""
+    ms = [m for _, m in sched if m is not None]
+    f = TargetEKF(cfg)
+    update = f.update
+    t_end = sched[-1][0]
+    t0 = time.perf_counter()
+    for tc, z in ms:
+        update(tc, z)
+    f.predict_to(t_end)
+    f.estimate()
+    return time.perf_counter() - t0
+
+
+def run_filterpy(sched):
+    """The filterpy variant driven as loop A (initialised at the truth, no gating, no bookkeeping)."""
     cfg = EKFConfig()
+    h = 1.0 / cfg.rate_hz
     x0 = np.array([0.0, 0.0, 0.0, 0.0, V, V / RADIUS, 0.0])
     f = E.FilterpyTargetEKF(cfg.q, R=cfg.R, x=x0, P=np.eye(7) * 0.1)
     t0 = time.perf_counter()
-    for k in range(1, n + 1):
+    for _, m in sched:
         f.predict(h)
-        z = meas.get(k)
-        if z is not None:
-            f.update(z)
-        _ = f.x.copy(), f.P.copy()   # what estimate() hands out
+        if m is not None:
+            f.update(m[1])
+    return time.perf_counter() - t0
+
+
+def run_compiled(n, h, meas):
+    cfg = EKFConfig()
+    zs = np.zeros((n, 3))
+    for k, z in meas.items():
+        zs[k - 1] = z
+    x0 = np.array([0.0, 0.0, 0.0, 0.0, V, V / RADIUS, 0.0])
+    s = np.concatenate([x0, (np.eye(7) * 0.1).ravel()])
+    gate = E.chi2_3dof_ppf(cfg.gate_probability)
+    _compiled_filter(s.copy(), zs[:20], 10, h, *cfg.q, cfg.R, gate)
+    t0 = time.perf_counter()
+    _compiled_filter(s, zs, 10, h, *cfg.q, cfg.R, gate)
     return time.perf_counter() - t0
 
 
@@ -128,41 +216,58 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--sim-s", type=float, default=60.0, help="simulated seconds for sections 2-3")
     ap.add_argument("--steps", type=int, default=5000, help="predict+update steps for section 1")
-    ap.add_argument("--repeat", type=int, default=3, help="timing repeats (best is kept)")
+    ap.add_argument("--repeat", type=int, default=5, help="timing repeats (best is kept)")
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
     rng = np.random.default_rng(a.seed)
+    nb, npy = EKFConfig(), EKFConfig(backend="numpy")
 
-    ours_s, fp_s = bench_steps(a.steps, a.repeat, rng)
+    st = bench_steps(a.steps, a.repeat, rng)
     n, h, meas = make_measurements(a.sim_s, rng)
-    wall_ours = best_of(a.repeat, lambda: run_ours(n, h, meas)[0])
-    wall_fp = best_of(a.repeat, lambda: run_filterpy(n, h, meas))
-    _, err = run_ours(n, h, meas, collect=True)
-    _, err_d = run_ours(n, h, meas, delay_ticks=12, collect=True)   # 60 ms detection latency
-    rtf_ours, rtf_fp = a.sim_s / wall_ours, a.sim_s / wall_fp
-    rtf_floor = 1.0 / (200.0 * best_of(a.repeat, lambda: floor_matmul(2000)))
+    sched = _schedule(n, h, meas)
+    wall = {
+        "A": best_of(a.repeat, lambda: run_loop(nb, sched, False)[0]),
+        "A+est": best_of(a.repeat, lambda: run_loop(nb, sched, True)[0]),
+        "upd": best_of(a.repeat, lambda: run_update_only(nb, sched)),
+        "A numpy": best_of(max(1, a.repeat // 2), lambda: run_loop(npy, sched, False)[0]),
+        "A+est numpy": best_of(max(1, a.repeat // 2), lambda: run_loop(npy, sched, True)[0]),
+        "filterpy": best_of(max(1, a.repeat // 2), lambda: run_filterpy(sched)),
+        "compiled": best_of(a.repeat, lambda: run_compiled(n, h, meas)),
+    }
+    rtf = {k: a.sim_s / v for k, v in wall.items()}
+    _, err = run_loop(nb, sched, True, collect=True)
+    _, err_np = run_loop(npy, sched, True, collect=True)
+    _, err_d = run_loop(nb, _schedule(n, h, meas, delay_ticks=12), True, collect=True)   # 60 ms latency
     pos, spd = math.sqrt(err[:, 0].mean()), math.sqrt(err[:, 1].mean())
+    pos_np = math.sqrt(err_np[:, 0].mean())
     pos_d, spd_d = math.sqrt(err_d[:, 0].mean()), math.sqrt(err_d[:, 1].mean())
 
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"alight target EKF benchmark  (python {platform.python_version()}, numpy {np.__version__}, "
-          f"{platform.machine()}, seed {a.seed}, sim {a.sim_s:g} s, best of {a.repeat})")
+          f"numba {numba.__version__}, {platform.machine()}, {os.cpu_count()} CPUs, load {load:.1f}, "
+          f"seed {a.seed}, sim {a.sim_s:g} s, best of {a.repeat})")
+    us = {k: v * 1e6 for k, v in st.items()}
     rows = [
-        ("predict+update step [us]", f"{ours_s * 1e6:.1f}", f"{fp_s * 1e6:.1f}", f"{fp_s / ours_s:.2f}x faster", "-"),
-        ("real-time factor, 200 Hz", f"{rtf_ours:,.0f}x", f"{rtf_fp:,.0f}x", f"{rtf_ours / rtf_fp:.2f}x",
-         ">= 5,000x " + ("ok" if rtf_ours >= 5000 else "MISSED")),
-        ("position RMSE [m]", f"{pos:.4f}", "-", "-", "< 0.05 " + ("ok" if pos < 0.05 else "MISSED")),
+        ("predict+update step [us]", f"{us['compiled']:.2f} compiled / {us['numba_py']:.1f} from Python",
+         f"{us['numpy']:.1f}", f"{us['filterpy']:.1f}", "-"),
+        ("real-time factor, loop A", f"{rtf['A']:,.0f}x", f"{rtf['A numpy']:,.0f}x", f"{rtf['filterpy']:,.0f}x",
+         ">= 5,000x " + ("ok" if rtf["A"] >= 5000 else "MISSED")),
+        ("RTF, A + estimate() every tick", f"{rtf['A+est']:,.0f}x", f"{rtf['A+est numpy']:,.0f}x", "-", "info"),
+        ("RTF, update() at 20 Hz only", f"{rtf['upd']:,.0f}x", "-", "-", "info"),
+        ("RTF, kernels in one compiled loop", f"{rtf['compiled']:,.0f}x", "-", "-", "bound"),
+        ("position RMSE [m]", f"{pos:.4f}", f"{pos_np:.4f}", "-", "< 0.05 " + ("ok" if pos < 0.05 else "MISSED")),
         ("speed RMSE [m/s]", f"{spd:.4f}", "-", "-", "< 0.2 " + ("ok" if spd < 0.2 else "MISSED")),
         ("position RMSE, 60 ms delay [m]", f"{pos_d:.4f}", "-", "-", "info"),
         ("speed RMSE, 60 ms delay [m/s]", f"{spd_d:.4f}", "-", "-", "info"),
-        ("RTF bound: one F@P@F.T per tick", f"{rtf_floor:,.0f}x", "-", "-", "info"),
     ]
-    head = ("metric", "ours", "filterpy EKF", "ours vs filterpy", "target")
+    head = ("metric", "ours (numba)", "ours (numpy)", "filterpy EKF", "target")
     w = [max(len(r[i]) for r in rows + [head]) for i in range(5)]
     line = "  ".join("{:<%d}" % x for x in w)
     print(line.format(*head))
     print(line.format(*("-" * x for x in w)))
     for r in rows:
         print(line.format(*r))
+    print(f"per 200 Hz tick, loop A: {wall['A'] / n * 1e6:.2f} us (numba), {wall['A numpy'] / n * 1e6:.1f} us (numpy)")
     print(f"circle: {V} m/s, radius {RADIUS} m; measurements {MEAS_HZ:g} Hz, sigma {SIGMA} m per axis; "
           f"RMSE over 200 Hz estimates after {BURN_S:g} s")
 

@@ -1,7 +1,9 @@
-"""Target estimation: measurement chain, pose history and the target EKF.
+"""Target estimation: measurement chain, pose history, the target EKF and ``alight estimate``.
 
 ``FilterpyTargetEKF`` is not re-exported here: import it from
 :mod:`alight.estimation.ekf`, where it is built on first use (filterpy is slow to import).
+The compiled filter (:mod:`alight.estimation.fast`, numba) is imported on the first
+``TargetEKF(...)`` with ``backend = "numba"`` (the default), not here.
 """
 
 from .chain import (
@@ -17,6 +19,7 @@ from .chain import (
 )
 from .ekf import EKFConfig, TargetEKF, TargetEstimate, UpdateResult, ekf_predict, ekf_update
 from .history import PoseHistory, PoseHistoryConfig, PoseSample
+from .run import EstimateConfig, MeasurementNoiseConfig, ScoresNotFoundError, frame_chain, run_estimate
 
 __all__ = [
     "R_GC_DOWN",
@@ -37,4 +40,9 @@ __all__ = [
     "PoseHistory",
     "PoseHistoryConfig",
     "PoseSample",
+    "EstimateConfig",
+    "MeasurementNoiseConfig",
+    "ScoresNotFoundError",
+    "frame_chain",
+    "run_estimate",
 ]

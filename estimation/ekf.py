@@ -43,6 +43,15 @@ Filter (:class:`TargetEKF`)
     time. It initialises from two measurements, resets after ``lost_timeout_s``
     without an accepted measurement, and keeps P symmetric positive definite.
 
+Backends (``EKFConfig.backend``)
+    ``TargetEKF(config)`` returns :class:`alight.estimation.fast.NumbaTargetEKF`, the
+    same filter with compiled steps and array-backed history, unless ``backend`` is
+    ``"numpy"`` (this module's pure-numpy implementation, the reference) or numba
+    cannot be imported (then numpy, with a warning). The two agree to 1e-12
+    (tests/estimation/test_fast.py). :meth:`TargetEKF.estimate_at` reads the
+    buffered history at a past time (e.g. a delayed measurement's posterior at its
+    capture time).
+
 filterpy
     :class:`FilterpyTargetEKF` is the same filter on top of
     ``filterpy.kalman.ExtendedKalmanFilter`` (its linear ``predict_x`` replaced by
@@ -53,6 +62,7 @@ filterpy
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -144,6 +154,11 @@ class EKFConfig:
     init_sigma_omega: float = param(0.5, gt=0.0, le=100.0,
                                     doc="[rad/s] initial yaw-rate std (omega starts at 0): a 20 m radius "
                                         "turn at 10 m/s")
+    backend: str = param("numba", choices=("numba", "numpy"),
+                         doc="'numba': compiled steps and array-backed history (estimation.fast), "
+                             "the default; 'numpy': the pure-numpy reference implementation. Same "
+                             "results to rounding; numba falls back to numpy with a warning when it "
+                             "cannot be imported")
 
     def __post_init__(self):
         for f in self.__dataclass_fields__.values():
@@ -222,6 +237,26 @@ class UpdateResult:
     @property
     def accepted(self) -> bool:
         return self.status in ("updated", "pending", "initialised")
+
+
+# Frozen dataclasses pay ~0.3 us per field in __init__ (object.__setattr__); the filter
+# builds these at 200 Hz, so it fills the instance dict directly (same object, same fields).
+_new = object.__new__
+
+
+def _estimate(t: float, p_W: np.ndarray, theta: float, v: float, omega: float, v_z: float,
+              P: np.ndarray) -> TargetEstimate:
+    e = _new(TargetEstimate)
+    d = e.__dict__
+    d["t"], d["p_W"], d["theta"], d["v"], d["omega"], d["v_z"], d["P"] = t, p_W, theta, v, omega, v_z, P
+    return e
+
+
+def _result(status: str, reason: str, t_capture: float, nis: float | None = None) -> UpdateResult:
+    r = _new(UpdateResult)
+    d = r.__dict__
+    d["status"], d["reason"], d["t_capture"], d["nis"] = status, reason, t_capture, nis
+    return r
 
 
 # --------------------------------------------------------------------------- model
@@ -522,7 +557,22 @@ class TargetEKF:
     Call :meth:`predict_to` at the control rate and :meth:`update` whenever a
     detection arrives (with its capture time); read :meth:`estimate`.
     Attributes ``n_resets`` and ``last_reset_reason`` report lost-target resets.
+    ``TargetEKF(config)`` with ``config.backend == "numba"`` (the default) builds the
+    compiled subclass :class:`alight.estimation.fast.NumbaTargetEKF` (module doc).
     """
+
+    def __new__(cls, config: EKFConfig = EKFConfig()):
+        # The backend is a config choice: TargetEKF(cfg) returns the compiled subclass
+        # (estimation.fast.NumbaTargetEKF) unless cfg.backend == "numpy" or numba is missing.
+        if cls is TargetEKF and config.backend == "numba":
+            impl = _numba_class()
+            if impl is not None:
+                return object.__new__(impl)
+        return object.__new__(cls)
+
+    def __getnewargs__(self):
+        # copy.deepcopy / pickle call __new__(cls, *these): keep the class, do not re-pick the backend
+        return (self.config if type(self) is not TargetEKF else dataclasses.replace(self.config, backend="numpy"),)
 
     def __init__(self, config: EKFConfig = EKFConfig()):
         self.config = config
@@ -564,7 +614,31 @@ class TargetEKF:
         x.setflags(write=False)
         P.setflags(write=False)
         t3, v, w, vz = x[3:].tolist()
-        return TargetEstimate(self._t, x[:3], t3, v, w, vz, P)
+        return _estimate(self._t, x[:3], t3, v, w, vz, P)
+
+    def estimate_at(self, t: float) -> TargetEstimate | None:
+        """Estimate at a past time ``t`` [s] given every measurement applied so far.
+
+        The last buffered state at or before ``t``, predicted to ``t`` (not recorded):
+        after a delayed measurement captured at ``t`` has been applied, this is its
+        posterior at the capture time. None when not initialised or ``t`` is outside
+        the buffered history ``[oldest, filter time]`` (``delay_buffer_s``).
+        """
+        t = float(t)
+        ev = self._events
+        if self._x is None or not ev or not ev[0].t <= t <= self._t:
+            return None
+        i = len(ev) - 1
+        while ev[i].t > t:
+            i -= 1
+        x, P = ev[i].x, ev[i].P
+        if t > ev[i].t:
+            x, P = self._propagate(x, P, ev[i].t, t)
+        x, P = x.copy(), P.copy()
+        x.setflags(write=False)
+        P.setflags(write=False)
+        t3, v, w, vz = x[3:].tolist()
+        return _estimate(t, x[:3], t3, v, w, vz, P)
 
     # ---------------------------------------------------------------- control
     def reset(self, reason: str = "reset requested") -> None:
@@ -744,15 +818,37 @@ class TargetEKF:
             return UpdateResult("pending", f"implied speed {speed:.1f} m/s > init_max_speed_mps = "
                                 f"{cfg.init_max_speed_mps}: kept the newer one", m.t)
         x0, P0 = init_from_two(a.z, a.R, b.z, b.R, dt, cfg.init_sigma_omega)
-        self._x, self._P, self._t_acc = x0, P0, b.t
         self._pending = None
+        self._start(x0, P0, b.t)
+        return UpdateResult("initialised", f"initialised from measurements at t={a.t!r} s and t={b.t!r} s", m.t)
+
+    def _start(self, x0: np.ndarray, P0: np.ndarray, t_b: float) -> None:
+        """Start from (x0, P0) at t_b <= filter time: history restarts there, replayed to now."""
+        self._x, self._P, self._t_acc = x0, P0, t_b
         t_now = self._t
-        self._t = b.t
+        self._t = t_b
         self._events.clear()
-        self._events.append(_Event(b.t, _INIT, x0, P0, b.t))
+        self._events.append(_Event(t_b, _INIT, x0, P0, t_b))
         self._advance(t_now)
         self._prune()
-        return UpdateResult("initialised", f"initialised from measurements at t={a.t!r} s and t={b.t!r} s", m.t)
+
+
+_NUMBA_CLASS: list = []   # [class or None], filled on first use (numba's import costs ~0.5 s)
+
+
+def _numba_class():
+    """estimation.fast.NumbaTargetEKF, or None (with one warning) when numba cannot be imported."""
+    if not _NUMBA_CLASS:
+        try:
+            from .fast import NumbaTargetEKF
+        except Exception as e:  # ImportError, or numba failing to initialise
+            import warnings
+
+            warnings.warn(f"EKFConfig.backend = 'numba' but numba is unavailable ({type(e).__name__}: {e}); "
+                          "using the numpy backend", RuntimeWarning, stacklevel=3)
+            NumbaTargetEKF = None
+        _NUMBA_CLASS.append(NumbaTargetEKF)
+    return _NUMBA_CLASS[0]
 
 
 # --------------------------------------------------------------------------- filterpy adapter

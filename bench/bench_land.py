@@ -1,0 +1,42 @@
+"""Closed-loop benchmark: real-time factor of `alight land`, rendered and geometric.
+
+Runs the built-in `default` scenario (Mitsuba at 320x240, 20 Hz, sunsky, 2 spp) and the
+same flight with the geometric camera in one process, and prints sim time / wall time
+(target for the rendered loop on a 2-core machine: >= 1.0x), the per-frame render and
+detector times and the landing result. Wall time includes the scene build, the
+planner's construction and the first kernel compile.
+
+    .venv/bin/python bench/bench_land.py [--spp N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import tempfile
+
+from alight.eval.land import load_scenario, run_landing
+from alight.render.scene import RenderConfig
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--spp", type=int, action="append", help="samples per pixel to try (default: 2 and 1)")
+    args = ap.parse_args()
+    print(f"{'run':34s} {'landed':>6s} {'sim s':>6s} {'wall s':>7s} {'RTF':>6s} {'render ms':>9s} {'detect ms':>9s} {'offset m':>8s}")
+    base = load_scenario("default")
+    runs = [(f"rendered 320x240 sunsky {s} spp", dataclasses.replace(base, render=RenderConfig(spp=s)))
+            for s in (args.spp or [2, 1])]
+    runs.append(("geometric (same flight)", dataclasses.replace(base, camera_mode="geometric")))
+    for name, cfg in runs:
+        with tempfile.TemporaryDirectory() as tmp:
+            m = run_landing(cfg, tmp, progress=False)
+        off = m.get("touchdown", {}).get("offset_from_tag_m")
+        rm = m["render_ms_median"]
+        print(f"{name:34s} {str(m['landed']):>6s} {m['sim_time_s']:6.1f} {m['wall_time_s']:7.1f} {m['real_time_factor']:6.2f} "
+              f"{rm if rm is None else round(rm, 1)!s:>9s} {m['detect_ms_median']:9.2f} {off if off is None else round(off, 3)!s:>8s}",
+              flush=True)
+
+
+if __name__ == "__main__":
+    main()
