@@ -228,7 +228,7 @@ def run_landing(cfg: LandConfig, out_dir, video: bool = False, progress: bool = 
     land = plan = None
     last_plan_t = -1e9
     err = math.nan
-    rows, frames_log, plans = [], [], []
+    rows, frames_log, plans, events = [], [], [], []
     n_frames = n_det = n_gated = 0
     det_since_ctrl = False  # a detection arrived since the last control tick
     td = None
@@ -299,6 +299,8 @@ def run_landing(cfg: LandConfig, out_dir, video: bool = False, progress: bool = 
                         plans.append(plan)
                         if plan.success:
                             land, last_plan_t = LandingController(plan, cfg.landing), t
+                        else:  # keep tracking (hovering over the target) and try again next tick
+                            events.append({"t": t, "event": "plan failed, tracking instead", "reason": plan.reason})
                     elif t - last_plan_t >= cfg.replan_every_s and t < plan.t_end - cfg.replan_every_s:
                         req = landing_request(t, q.p_W, q.v_W, target, cfg.landing, planner.cfg, horizon=plan.t_end - t)
                         new = planner.replan(req, plan)
@@ -306,6 +308,9 @@ def run_landing(cfg: LandConfig, out_dir, video: bool = False, progress: bool = 
                         if new.success:
                             plan = new
                             land.set_plan(plan)
+                        else:
+                            events.append({"t": t, "event": "re-plan failed, following the previous plan",
+                                           "reason": new.reason})
                         last_plan_t = t
                 if mode == "land" and land is not None and target is not None:
                     cmd, _, e = land.update(t, 1.0 / cfg.rates.control_hz, q.p_W, q.v_W, target)
@@ -339,6 +344,7 @@ def run_landing(cfg: LandConfig, out_dir, video: bool = False, progress: bool = 
     t_end = step * dt
     metrics = _metrics(cfg, status, td, t_end, wall, n_frames, n_det, n_gated, frames_log, rows, mission, plans,
                        detect_s, camera, ekf)
+    metrics["events"] = events
     _write_outputs(out, cfg, metrics, rows, frames_log, video_frames)
     if interrupted:
         raise KeyboardInterrupt
