@@ -40,6 +40,8 @@ def cmd_dataset(args) -> int:
     if not args.out:
         raise ConfigError("", "--out DIR is required")
     cfg = ds.load_config(args.preset or (None if args.config else "shadow-sweep"), args.config)
+    if args.camera:
+        cfg = ds.apply_camera_option(cfg, args.camera)
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     summary = ds.generate(cfg, args.out, workers=workers, overwrite=args.overwrite, progress=not args.quiet)
     print(ds.format_summary(summary))
@@ -47,42 +49,26 @@ def cmd_dataset(args) -> int:
 
 
 def cmd_render(args) -> int:
-    import numpy as np
-
     from .render import dataset as ds
     from .render.imageio import write_exr, write_png
-    from .render.scene import SceneRenderer
-    from .render.sensor import IdealSensor
-    from .scenes.scenario import world_states
 
     cfg = ds.load_config(args.preset or (None if args.config else "shadow-sweep"), args.config)
-    seqs = ds.expand(cfg)
-    if not 0 <= args.sequence < len(seqs):
-        raise ConfigError("--sequence", f"{args.sequence} is out of range (0..{len(seqs) - 1})")
-    seq = seqs[args.sequence]
-    if not 0 <= args.frame < seq.n_frames:
-        raise ConfigError("--frame", f"{args.frame} is out of range (0..{seq.n_frames - 1})")
-    rcfg = seq.config.render
-    r = SceneRenderer(seq.config.scenario, seq.config.camera, rcfg)
-    st = world_states(seq.config.scenario, seq.times()[[args.frame]])[0]
-    i = seq.first_frame + args.frame
-    seed = ds.mitsuba_seed(cfg.seed, i)
-    img = r.render(st, seed, spp=args.spp)
-    exposure = r.metering_exposure()
-    png = IdealSensor().deliver(img, exposure, ds.frame_rng(cfg.seed, i))
-    write_png(args.out, png)
+    if args.camera:
+        cfg = ds.apply_camera_option(cfg, args.camera)
+    img, d, rec = ds.render_single(cfg, args.sequence, args.frame, spp=args.spp)
+    write_png(args.out, d.srgb8)
     if args.exr:
         write_exr(args.exr, img)
-    rec = ds.frame_record(r, seq, args.frame, st, seed, exposure)
+    if d.png16 is not None and args.png16:
+        write_png(args.png16, d.png16)
     if args.json:
         print(rec.to_json())
     else:
-        print(f"wrote {args.out} ({png.shape[1]}x{png.shape[0]}, variant {r.variant_choice.variant}, "
-              f"sequence {seq.index} frame {args.frame}, t = {st.t:.2f} s, exposure {exposure:.3g})")
+        print(f"wrote {args.out} ({d.srgb8.shape[1]}x{d.srgb8.shape[0]}, sequence {rec.sequence} frame "
+              f"{rec.index_in_sequence}, t = {rec.t:.2f} s, exposure {d.exposure:.3g})")
         for t in rec.tags:
             print(f"  {t.family} id {t.tag_id}: in frame {t.in_frame}, visible {t.visible}, side {t.side_px:.1f} px, "
                   f"shadow fraction {t.shadow_fraction:.2f}")
-    _ = np
     return 0
 
 
@@ -256,6 +242,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("path", nargs="?", help="dataset folder (with 'info')")
     _add_config_args(d)
     d.add_argument("--out", help="output folder")
+    d.add_argument("--camera", help="camera model: 'rgb' (default), 'spectral' (Nikon D5100 curves) or "
+                                    "'spectral:<name>' (nikon-d5100, sigma-sd-merrill, narrowband)")
     d.add_argument("--workers", type=int, default=None, help="render processes (default: CPU cores); output is identical for any N")
     d.add_argument("--overwrite", action="store_true", help="replace a dataset of a different config in --out")
     d.add_argument("--list-presets", action="store_true", help="list the built-in presets and exit")
@@ -270,6 +258,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--frame", type=int, default=0, help="frame index within the sequence (default 0)")
     r.add_argument("--out", default="frame.png", help="PNG path (default frame.png)")
     r.add_argument("--exr", help="also write the linear EXR here")
+    r.add_argument("--png16", help="also write the 16-bit linear PNG here (physical sensor with png16 = true)")
+    r.add_argument("--camera", help="camera model: rgb, spectral or spectral:<name> (as for `alight dataset`)")
     r.add_argument("--spp", type=int, default=None, help="override samples per pixel")
     r.add_argument("--json", action="store_true", help="print the frame's ground-truth record as JSON")
     r.set_defaults(func=cmd_render)

@@ -6,14 +6,24 @@ Folder layout (README "Dataset format")::
     config.toml       the resolved config as TOML (re-runnable with --config)
     frames.jsonl      one FrameRecord per line, appended atomically as frames finish,
                       rewritten sorted by frame index when the run completes
-    exr/000000.exr    linear radiance (float32 RGB)
+    exr/000000.exr    linear radiance (float32 RGB; a spectral camera's R, G, B channels),
+                      as it reaches the sensor (after the lens), noiseless
     png/000000.png    the delivered image (8-bit sRGB)
+    png16/000000.png  optional (camera.sensor.png16): the linear image as 16-bit counts
 
 Determinism: every frame is rendered with ONE Dr.Jit thread (with more, parallel
 accumulation order changes results by ~1e-7) and a Mitsuba seed derived from
-(run seed, frame index), and work is spread over ``workers`` processes, so the same
-config and seed give byte-identical files whatever the worker count, and a resumed run
-ends byte-identical to an uninterrupted one.
+(run seed, frame index), the sensor noise comes from ``frame_rng(seed, frame)``, and
+work is spread over ``workers`` processes, so the same config and seed give
+byte-identical files whatever the worker count, and a resumed run ends byte-identical
+to an uninterrupted one.
+
+Auto-exposure makes a frame depend on the frames before it (its exposure is the
+previous frame's metering, ``render.sensor.ae_update``): such a sequence is never split
+across workers, its frames render in order, and a resumed run takes the exposure of the
+first missing frame from the ``sensor.next`` entry of the record before it (exact: JSON
+floats round-trip); without that record the state is rebuilt by replaying the frames
+before it from their EXRs on disk (or re-rendering them), all deterministic.
 """
 
 from __future__ import annotations
@@ -34,9 +44,12 @@ from .. import config as _config
 from ..config import ConfigError, param
 from ..scenes import tags as _tags
 from ..scenes.scenario import ScenarioConfig, WorldState, pad_design, world_states
-from .camera import CameraConfig, intrinsics, project
+from ..scenes.sun import cloud_active, sun_cloud_factor
+from .camera import CameraConfig, intrinsics, lens_meta, make_lens, project
 from .manifest import SCHEMA_VERSION, FrameRecord, TagTruth, read_frames
 from .scene import RenderConfig
+from .sensor import RGB_BANDWIDTH_NM, RGB_CHANNEL_NM, SensorState, electrons_per_unit_s, sensor_meta
+from .spectral import DEFAULT_CAMERA, camera_sensitivities, resolve_camera_name
 
 PRESET_DIR = Path(__file__).resolve().parent.parent / "presets"
 
@@ -91,10 +104,69 @@ def expand(cfg: DatasetConfig) -> list[Sequence]:
                 c = _config.replace_path(c, key, value)
             except ConfigError as e:
                 raise ConfigError(f"sweep ({key} = {value!r})", str(e)) from e
+        _check_camera(c, f" (sequence {s}{': ' if combo else ''}{', '.join(f'{k} = {v!r}' for k, v in combo)})")
         n = frames_per_sequence(c)
         out.append(Sequence(s, tuple(combo), c, first, n))
         first += n
     return out
+
+
+def _check_camera(c: DatasetConfig, where: str = "") -> None:
+    """Cross-key checks of the camera: variant vs camera model, exposure vs frame rate."""
+    v = c.render.variant
+    if v not in ("auto", "cuda", "llvm", "scalar") and ("spectral" in v) != (c.camera.model == "spectral"):
+        raise ConfigError("render.variant", f"{v!r} does not match camera.model = {c.camera.model!r}{where} "
+                                            f"(use 'auto', 'llvm', 'cuda', 'scalar' or a matching variant)")
+    sen = c.camera.sensor
+    if sen.model == "physical":
+        period = 1.0 / c.rate_hz
+        if sen.exposure_max_s > period:
+            raise ConfigError("camera.sensor.exposure_max_s", f"{sen.exposure_max_s} s is longer than the frame "
+                                                              f"period 1/rate_hz = {period:.6g} s{where}")
+        if sen.exposure == "fixed" and sen.exposure_time_s > period:
+            raise ConfigError("camera.sensor.exposure_time_s", f"{sen.exposure_time_s} s is longer than the frame "
+                                                               f"period 1/rate_hz = {period:.6g} s{where}")
+
+
+def apply_camera_option(cfg: DatasetConfig, option: str) -> DatasetConfig:
+    """``--camera`` for ``alight dataset`` / ``alight render``: 'rgb' (Mitsuba's RGB
+    variant, the ideal camera), 'spectral' (the spectral variant with the default measured
+    camera, ``render.spectral.DEFAULT_CAMERA``) or 'spectral:<name>' (a camera of
+    ``render.spectral.CAMERA_NAMES``, or colour-science's name of a measured one).
+
+    Returns ``cfg`` with ``camera.model`` / ``camera.sensitivities`` set (a full Mitsuba
+    variant name in ``render.variant`` is switched to the matching kind); raises a
+    ConfigError naming ``--camera`` for anything else."""
+    text = (option or "").strip()
+    kind, sep, name = text.partition(":")
+    kind = kind.strip().lower()
+    if kind == "rgb" and not sep:
+        cam = dataclasses.replace(cfg.camera, model="rgb")
+    elif kind == "spectral":
+        try:
+            sens = resolve_camera_name(name) if sep else DEFAULT_CAMERA
+        except ValueError as e:
+            raise ConfigError("--camera", f"{option!r}: {e}") from None
+        cam = dataclasses.replace(cfg.camera, model="spectral", sensitivities=sens)
+    else:
+        raise ConfigError("--camera", f"{option!r} is not 'rgb', 'spectral' or 'spectral:<name>' "
+                                      f"(names: {', '.join(_camera_names())})")
+    out = dataclasses.replace(cfg, camera=cam)
+    v = cfg.render.variant
+    if v not in ("auto", "cuda", "llvm", "scalar"):
+        want = "_spectral" if cam.model == "spectral" else "_rgb"
+        for kind_ in ("_spectral", "_rgb"):
+            if v.endswith(kind_):
+                v = v[: -len(kind_)] + want
+        out = dataclasses.replace(out, render=dataclasses.replace(cfg.render, variant=v))
+    expand(out)  # the result is checked like any config
+    return out
+
+
+def _camera_names() -> tuple[str, ...]:
+    from .spectral import CAMERA_NAMES
+
+    return CAMERA_NAMES
 
 
 def load_config(preset: str | None = None, config_file: str | None = None) -> DatasetConfig:
@@ -130,17 +202,27 @@ def _mat(T) -> list:
 
 
 def tag_truths(renderer, st: WorldState) -> tuple[TagTruth, ...]:
-    """Ground truth of every tag level for the renderer's current pose ``st``."""
+    """Ground truth of every tag level for the renderer's current pose ``st``.
+
+    With a distorting lens (``renderer.lens``) the corners are distorted as the image is
+    (``corners_px``), the pinhole ones kept as ``corners_undistorted_px``; a tag is in
+    frame when its distorted corners are inside the image and its pinhole corners inside
+    the region the lens maps into it (the polynomial model folds far points back)."""
     K = renderer.K
     W, H = renderer.camera.width_px, renderer.camera.height_px
+    lens = getattr(renderer, "lens", None)
+    distorts = lens is not None and lens.distorts
     T_CW = np.linalg.inv(st.T_WC)
     out = []
     for level, spec in enumerate(renderer.design.tags):
         T_CF = T_CW @ st.T_WF
         p_C = _tags.tag_corners_F(spec) @ T_CF[:3, :3].T + T_CF[:3, 3]
         front = bool(np.all(p_C[:, 2] > 1e-3))
-        corners = project(K, p_C) if front else None
+        pinhole = project(K, p_C) if front else None
+        corners = lens.distort(pinhole) if (front and distorts) else pinhole
         in_frame = front and bool(np.all((corners >= -0.5) & (corners <= np.array([W - 0.5, H - 0.5]))))
+        if in_frame and distorts:
+            in_frame = bool(np.all(lens.reaches_image(pinhole)))
         side = float(np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1))) if front else 0.0
         vis = renderer.visible_fraction(st, spec) if in_frame else 0.0
         out.append(TagTruth(
@@ -148,22 +230,140 @@ def tag_truths(renderer, st: WorldState) -> tuple[TagTruth, ...]:
             corners_px=None if corners is None else [[float(u), float(v)] for u, v in corners],
             T_CF=_mat(T_CF), in_frame=in_frame, visible=bool(in_frame and vis >= 0.99), visible_fraction=vis,
             side_px=side, shadow_fraction=renderer.shadow_fraction(st, spec),
+            corners_undistorted_px=[[float(u), float(v)] for u, v in pinhole] if (distorts and front) else None,
         ))
     return tuple(out)
 
 
-def frame_record(renderer, seq: Sequence, k: int, st: WorldState, seed: int, exposure: float) -> FrameRecord:
+def frame_record(renderer, seq: Sequence, k: int, st: WorldState, seed: int, exposure: float,
+                 sensor: dict | None = None, png16: bool = False) -> FrameRecord:
+    """The manifest line of frame ``k`` of ``seq`` (the renderer posed at ``st``).
+
+    ``sensor``: the frame's sensor state (``SequenceCamera.deliver``), ``png16``: a 16-bit
+    linear image is written too. ``sun.scale`` (the cloud's factor on the direct sun) is
+    recorded only when a cloud is configured."""
     i = seq.first_frame + k
     ps = st.platform
+    sun = {"direction_W": [float(x) for x in st.d_sun_W], "elevation_deg": st.sun_elevation_deg,
+           "azimuth_deg": st.sun_azimuth_deg}
+    sun_cfg = renderer.scenario.sun
+    if cloud_active(sun_cfg):
+        sun["scale"] = float(sun_cfg.sun_scale * sun_cloud_factor(sun_cfg, st.t))
     return FrameRecord(
         frame=i, sequence=seq.index, index_in_sequence=k, t=float(st.t), mitsuba_seed=seed,
         exr=f"exr/{i:06d}.exr", png=f"png/{i:06d}.png",
         T_WB=_mat(st.T_WB), T_WC=_mat(st.T_WC), T_WP=_mat(st.T_WP),
         platform={"x": ps.x, "y": ps.y, "theta": ps.theta, "v": ps.v, "omega": ps.omega},
-        sun={"direction_W": [float(x) for x in st.d_sun_W], "elevation_deg": st.sun_elevation_deg,
-             "azimuth_deg": st.sun_azimuth_deg},
-        exposure=float(exposure), tags=tag_truths(renderer, st),
+        sun=sun, exposure=float(exposure), tags=tag_truths(renderer, st),
+        sensor=sensor, png16=f"png16/{i:06d}.png" if png16 else None,
     )
+
+
+# ---------------------------------------------------------------- the camera of a sequence
+def camera_responsivity(cam: CameraConfig) -> np.ndarray:
+    """The physical sensor's R_c (3,) [e-/s per unit linear value] for camera ``cam``."""
+    if cam.model == "spectral":
+        s = camera_sensitivities(cam.sensitivities, cam.narrowband_peaks_nm, cam.narrowband_fwhm_nm)
+        return electrons_per_unit_s(cam.sensor, s.bandwidth_nm, s.centroid_nm)
+    return electrons_per_unit_s(cam.sensor, RGB_BANDWIDTH_NM, RGB_CHANNEL_NM)
+
+
+@dataclass(frozen=True, eq=False)
+class Delivered:
+    """What the camera delivers for one frame: ``srgb8`` (H, W, 3) uint8, ``png16``
+    (H, W, 3) uint16 linear counts or None, ``exposure`` (linear value -> fraction of full
+    scale, green channel), ``sensor`` the record's sensor entry (None for the RGB ideal
+    camera), ``next_state`` the next frame's exposure (physical sensor) or None."""
+
+    srgb8: np.ndarray
+    png16: np.ndarray | None
+    exposure: float
+    sensor: dict | None
+    next_state: SensorState | None
+
+
+class SequenceCamera:
+    """The camera of one sequence around its renderer: lens (in the renderer), motion
+    blur, sensor and the exposure state (thin state: the metering, the sensor's tables and,
+    for :meth:`capture`, the exposure carried from frame to frame).
+
+    ``linear(st, seed, state)`` renders the frame as it reaches the sensor;
+    ``deliver(linear, state, rng)`` turns it into the delivered images. The exposure
+    ``state`` is None for the ideal sensor; for the physical one ``initial_state()`` is
+    frame 0's and ``Delivered.next_state`` the next frame's. ``capture(st, seed, rng)``
+    does both and carries the state itself (a closed loop calls it once per frame).
+    The camera, scenario (cloud, motion blur) and sensor come from the renderer's config;
+    ``rate_hz`` is the frame rate the auto-exposure's time constant is counted in.
+    """
+
+    def __init__(self, renderer, rate_hz: float):
+        from .sensor import IdealSensor, PhysicalSensor, white_balance
+
+        self.renderer, self.rate_hz, self.cam = renderer, float(rate_hz), renderer.camera
+        self.metering = renderer.metering()
+        self.physical = self.cam.sensor.model == "physical"
+        if self.physical:
+            R = camera_responsivity(self.cam)
+            self.sensor = PhysicalSensor(self.cam.sensor, R, white_balance(R * self.metering.white_linear))
+        else:
+            self.sensor = IdealSensor(self.metering.white_balance if renderer.spectral else None)
+        self._state: SensorState | None = None
+        self._started = False
+
+    def capture(self, st: WorldState, seed: int, rng: np.random.Generator, spp: int | None = None):
+        """One frame in sequence: ``(linear (H, W, 3) float32, Delivered)``; the exposure
+        is the one the previous call's auto-exposure chose (the metered one first)."""
+        if not self._started:
+            self._state, self._started = self.initial_state(), True
+        img = self.linear(st, seed, self._state, spp)
+        d = self.deliver(img, self._state, rng)
+        if d.next_state is not None:
+            self._state = d.next_state
+        return img, d
+
+    @property
+    def auto_exposure(self) -> bool:
+        return self.physical and self.cam.sensor.exposure == "auto"
+
+    def initial_state(self) -> SensorState | None:
+        return self.sensor.initial_state(self.metering.ink_linear) if self.physical else None
+
+    def exposure_time_s(self, state: SensorState | None) -> float:
+        return state.exposure_time_s if state is not None else self.cam.sensor.exposure_time_s
+
+    def linear(self, st: WorldState, seed: int, state: SensorState | None = None, spp: int | None = None) -> np.ndarray:
+        """The frame (H, W, 3) float32 at the sensor: one render, or with motion blur the
+        mean of ``motion_blur_subframes`` renders over the exposure centred on ``st.t``
+        (clamped at t = 0)."""
+        n = self.cam.motion_blur_subframes
+        if n <= 0:
+            return self.renderer.render(st, seed, spp)
+        te = self.exposure_time_s(state)
+        times = np.maximum(st.t + ((np.arange(n) + 0.5) / n - 0.5) * te, 0.0)
+        subs = world_states(self.renderer.scenario, times)
+        return self.renderer.render_exposure(st, subs, seed, spp)
+
+    def deliver(self, linear: np.ndarray, state: SensorState | None, rng: np.random.Generator) -> Delivered:
+        from .sensor import IdealSensor
+
+        if not self.physical:
+            X = self.metering.exposure
+            srgb = self.sensor.deliver(linear, X, rng)
+            png16 = IdealSensor.linear16(linear, X) if self.cam.sensor.png16 else None
+            rec = ({"model": "ideal", "white_balance": [float(w) for w in self.metering.white_balance]}
+                   if self.renderer.spectral else None)
+            return Delivered(srgb, png16, float(X), rec, None)
+        cap = self.sensor.capture(linear, state, rng)
+        nxt = self.sensor.next_state(cap, self.rate_hz)
+        rec = {"model": "physical", "exposure_time_s": state.exposure_time_s, "gain": state.gain,
+               "exposure_factor": [float(x) for x in cap.exposure_factor],
+               "white_balance": [float(w) for w in self.sensor.wb], "metered": cap.metered,
+               "next": {"exposure_time_s": nxt.exposure_time_s, "gain": nxt.gain}}
+        return Delivered(cap.srgb8, cap.png16, float(cap.exposure_factor[1]), rec, nxt)
+
+
+def _state_of(d: dict | None) -> SensorState | None:
+    return None if d is None else SensorState(float(d["exposure_time_s"]), float(d["gain"]))
 
 
 # ---------------------------------------------------------------- rendering work
@@ -171,15 +371,16 @@ _worker_cache: dict = {}  # per worker process: the renderer of the sequence it 
 
 
 def render_frames(out_dir: str, cfg_toml: str, seq_index: int, ks: list[int], emit: Callable[[str], None] | None = None,
-                  threads: int = 1) -> list[str]:
+                  threads: int = 1, sensor_states: dict | None = None) -> list[str]:
     """Render frames ``ks`` of sequence ``seq_index``; write their images; return record lines.
 
     Runs in worker processes (and in-process for one worker). ``emit`` is called with
-    each record line as soon as its images are on disk.
+    each record line as soon as its images are on disk. ``sensor_states``: frame index in
+    the sequence -> the exposure state ({exposure_time_s, gain}) it starts with, known from
+    the manifest on resume (auto-exposure only; module doc).
     """
-    from .imageio import write_exr, write_png
+    from .imageio import read_exr, write_exr, write_png
     from .scene import SceneRenderer
-    from .sensor import IdealSensor
 
     cfg = _config.loads_toml(DatasetConfig, cfg_toml)
     seq = expand(cfg)[seq_index]
@@ -187,19 +388,44 @@ def render_frames(out_dir: str, cfg_toml: str, seq_index: int, ks: list[int], em
     if _worker_cache.get("key") != key:
         _worker_cache.clear()
         r = SceneRenderer(seq.config.scenario, seq.config.camera, seq.config.render, threads=threads)
-        _worker_cache.update(key=key, renderer=r, exposure=r.metering_exposure(),
-                             states=world_states(seq.config.scenario, seq.times()))
-    r, exposure, states = _worker_cache["renderer"], _worker_cache["exposure"], _worker_cache["states"]
-    sensor = IdealSensor()
+        camera = SequenceCamera(r, seq.config.rate_hz)
+        _worker_cache.update(key=key, renderer=r, camera=camera, exposure=camera.metering.exposure,
+                             states=world_states(seq.config.scenario, seq.times()), known={})
+    r, camera, states = _worker_cache["renderer"], _worker_cache["camera"], _worker_cache["states"]
+    known: dict[int, SensorState] = _worker_cache["known"]  # sequence index k -> exposure state of frame k
+    for k, d in (sensor_states or {}).items():
+        known.setdefault(int(k), _state_of(d))
     out = Path(out_dir)
+
+    def state_before(k: int) -> SensorState | None:
+        if not camera.auto_exposure:
+            return camera.initial_state()
+        if k in known:
+            return known[k]
+        j = max([m for m in known if m < k], default=0)
+        state = known.get(j) or camera.initial_state()
+        for m in range(j, k):  # replay: EXR on disk if there, else render
+            i = seq.first_frame + m
+            exr = out / f"exr/{i:06d}.exr"
+            img = read_exr(exr) if exr.is_file() else camera.linear(states[m], mitsuba_seed(cfg.seed, i), state)
+            state = camera.deliver(img, state, frame_rng(cfg.seed, i)).next_state
+            known[m + 1] = state
+        return state
+
     lines = []
     for k in ks:
         i = seq.first_frame + k
         seed = mitsuba_seed(cfg.seed, i)
-        img = r.render(states[k], seed)
-        rec = frame_record(r, seq, k, states[k], seed, exposure)
+        state = state_before(k)
+        img = camera.linear(states[k], seed, state)
+        d = camera.deliver(img, state, frame_rng(cfg.seed, i))
+        if d.next_state is not None:
+            known[k + 1] = d.next_state
+        rec = frame_record(r, seq, k, states[k], seed, d.exposure, sensor=d.sensor, png16=d.png16 is not None)
         write_exr(out / rec.exr, img)
-        write_png(out / rec.png, sensor.deliver(img, exposure, frame_rng(cfg.seed, i)))
+        if d.png16 is not None:
+            write_png(out / rec.png16, d.png16)
+        write_png(out / rec.png, d.srgb8)
         line = rec.to_json()
         lines.append(line)
         if emit is not None:
@@ -207,13 +433,47 @@ def render_frames(out_dir: str, cfg_toml: str, seq_index: int, ks: list[int], em
     return lines
 
 
+def render_single(cfg: DatasetConfig, sequence: int, frame: int, spp: int | None = None, threads: int | None = None,
+                  replay_auto_exposure: bool = True):
+    """One frame as a dataset would render it (for ``alight render``): returns
+    ``(linear (H, W, 3) float32, Delivered, FrameRecord)``.
+
+    With auto-exposure the frame's exposure depends on the frames before it: they are
+    rendered first (``frame`` renders more, at ``spp``) unless ``replay_auto_exposure`` is
+    False, when the frame starts from the metered exposure. Raises ConfigError for an
+    out-of-range ``sequence`` or ``frame``."""
+    from .scene import SceneRenderer
+
+    seqs = expand(cfg)
+    if not 0 <= sequence < len(seqs):
+        raise ConfigError("--sequence", f"{sequence} is out of range (0..{len(seqs) - 1})")
+    seq = seqs[sequence]
+    if not 0 <= frame < seq.n_frames:
+        raise ConfigError("--frame", f"{frame} is out of range (0..{seq.n_frames - 1})")
+    r = SceneRenderer(seq.config.scenario, seq.config.camera, seq.config.render, threads=threads)
+    camera = SequenceCamera(r, seq.config.rate_hz)
+    ks = list(range(frame + 1)) if (camera.auto_exposure and replay_auto_exposure) else [frame]
+    states = world_states(seq.config.scenario, seq.times()[ks])
+    state = camera.initial_state()
+    for j, k in enumerate(ks):
+        i = seq.first_frame + k
+        seed = mitsuba_seed(cfg.seed, i)
+        img = camera.linear(states[j], seed, state, spp)
+        d = camera.deliver(img, state, frame_rng(cfg.seed, i))
+        if k != frame:
+            state = d.next_state
+    rec = frame_record(r, seq, frame, states[-1], mitsuba_seed(cfg.seed, seq.first_frame + frame), d.exposure,
+                       sensor=d.sensor, png16=d.png16 is not None)
+    return img, d, rec
+
+
 def _worker_init(q):
     global _queue
     _queue = q
 
 
-def _worker_task(out_dir, cfg_toml, seq_index, ks):
-    render_frames(out_dir, cfg_toml, seq_index, ks, emit=_queue.put, threads=1)
+def _worker_task(out_dir, cfg_toml, seq_index, ks, sensor_states=None):
+    render_frames(out_dir, cfg_toml, seq_index, ks, emit=_queue.put, threads=1, sensor_states=sensor_states)
     return len(ks)
 
 
@@ -238,13 +498,8 @@ def dataset_meta(cfg: DatasetConfig, seqs: list[Sequence]) -> dict:
         "name": cfg.name,
         "seed": cfg.seed,
         "config": _config.to_dict(cfg),
-        "camera": {"width_px": cfg.camera.width_px, "height_px": cfg.camera.height_px, "fov_deg": cfg.camera.fov_deg,
-                   "K": intrinsics(cfg.camera).tolist(), "pixel_convention": "opencv: integer coordinates are pixel centres",
-                   "model": "ideal: fixed exposure, 8-bit sRGB, no noise, no distortion",
-                   # The RGB renderer has no spectral channel sensitivities, so no peak
-                   # wavelengths: detectors estimate the invariant's a from the images.
-                   "channel_peaks_nm": None},
-        "variant": choose_variant(cfg.render.variant).variant,
+        "camera": camera_meta(cfg.camera),
+        "variant": choose_variant(cfg.render.variant, spectral=cfg.camera.model == "spectral").variant,
         "frames": sum(s.n_frames for s in seqs),
         "sequences": [{"index": s.index, "first_frame": s.first_frame, "n_frames": s.n_frames,
                        "overrides": {k: v for k, v in s.overrides},
@@ -252,6 +507,38 @@ def dataset_meta(cfg: DatasetConfig, seqs: list[Sequence]) -> dict:
         "software": {"alight": _alight_version(), **versions(), "numpy": np.__version__, "opencv": cv2.__version__,
                      "colour-science": colour_v, "python": _platform.python_version()},
     }
+
+
+def camera_meta(cam: CameraConfig) -> dict:
+    """dataset.json's ``camera``: intrinsics, lens, sensor and (spectral) the channel
+    sensitivities with their peaks and the invariant's alpha (``channel_peaks_nm``
+    {"R", "G", "B"} is what detectors read; None for the RGB camera)."""
+    ideal_rgb = cam.model == "rgb" and cam.sensor.model == "ideal"
+    lens = make_lens(cam)
+    out = {"width_px": cam.width_px, "height_px": cam.height_px, "fov_deg": cam.fov_deg,
+           "K": intrinsics(cam).tolist(), "pixel_convention": "opencv: integer coordinates are pixel centres",
+           "dist_coeffs": [float(c) for c in cam.distortion],
+           "model": ("ideal: fixed exposure, 8-bit sRGB, no noise, no distortion" if ideal_rgb and lens is None else
+                     f"{cam.model} camera, {cam.sensor.model} sensor"
+                     + (", lens distortion" if lens is not None and lens.distorts else "")
+                     + (", vignetting" if cam.vignetting > 0 else "")),
+           "camera_model": cam.model, "lens": lens_meta(cam),
+           "sensor": sensor_meta(cam.sensor, camera_responsivity(cam) if cam.sensor.model == "physical" else None),
+           "motion_blur_subframes": cam.motion_blur_subframes,
+           # The RGB renderer has no spectral channel sensitivities, so no peak
+           # wavelengths: detectors estimate the invariant's a from the images.
+           "channel_peaks_nm": None, "alpha": None, "sensitivities": None}
+    if lens is not None and lens.distorts:
+        out["render_size_px"] = list(lens.render_size)
+    if cam.model == "spectral":
+        s = camera_sensitivities(cam.sensitivities, cam.narrowband_peaks_nm, cam.narrowband_fwhm_nm)
+        out.update(channel_peaks_nm=s.peaks_dict(), alpha=s.alpha, sensitivities=s.name,
+                   sensitivities_source=s.source, sensitivities_sha256=s.sha256,
+                   channel_centroid_nm=[float(x) for x in s.centroid_nm],
+                   channel_bandwidth_nm=[float(x) for x in s.bandwidth_nm],
+                   channel_order=["R", "G", "B"],
+                   channel_definition="integral S_c(l) L(l) dl / integral S_c(l) dl (band-averaged spectral radiance)")
+    return out
 
 
 def _alight_version() -> str:
@@ -273,7 +560,8 @@ def _valid_done_lines(out: Path, n_total: int) -> dict[int, str]:
             rec = FrameRecord.from_json(line)
         except Exception:
             continue  # a partial last line from a killed run
-        if 0 <= rec.frame < n_total and (out / rec.exr).is_file() and (out / rec.png).is_file():
+        if (0 <= rec.frame < n_total and (out / rec.exr).is_file() and (out / rec.png).is_file()
+                and (rec.png16 is None or (out / rec.png16).is_file())):
             done[rec.frame] = line
     return done
 
@@ -300,12 +588,12 @@ def generate(cfg: DatasetConfig, out_dir, workers: int = 1, overwrite: bool = Fa
             old = json.loads(meta_path.read_text())
         except json.JSONDecodeError:
             old = None
-        same = old is not None and old.get("config") == meta["config"]
+        same = old is not None and _same_config(old.get("config"), cfg)
         if not same and not overwrite:
             raise DatasetExistsError(f"{out} already holds a dataset with a different config; "
                                      f"use --overwrite to replace it, or choose another --out")
         if not same:
-            for sub in ("exr", "png"):
+            for sub in ("exr", "png", "png16"):
                 for f in (out / sub).glob("*"):
                     f.unlink()
             (out / "frames.jsonl").unlink(missing_ok=True)
@@ -321,6 +609,8 @@ def generate(cfg: DatasetConfig, out_dir, workers: int = 1, overwrite: bool = Fa
     todo = [(s.index, [k for k in range(s.n_frames) if s.first_frame + k not in done]) for s in seqs]
     todo = [(s, ks) for s, ks in todo if ks]
     n_todo = sum(len(ks) for _, ks in todo)
+    states = {s: _resume_states(seqs[s], ks, done) for s, ks in todo}
+    sequential = {s.index for s in seqs if _auto_exposure(s.config)}
 
     fd = os.open(out / "frames.jsonl", os.O_WRONLY | os.O_APPEND)
 
@@ -333,10 +623,17 @@ def generate(cfg: DatasetConfig, out_dir, workers: int = 1, overwrite: bool = Fa
     try:
         if n_todo and workers <= 1:
             for s, ks in todo:
-                render_frames(str(out), cfg_toml, s, ks, emit=lambda line: (append(line), bar.update(1)), threads=1)
+                render_frames(str(out), cfg_toml, s, ks, emit=lambda line: (append(line), bar.update(1)), threads=1,
+                              sensor_states=states[s])
         elif n_todo:
-            _run_pool(str(out), cfg_toml, todo, workers, lambda line: (append(line), bar.update(1)))
-    except KeyboardInterrupt:
+            _run_pool(str(out), cfg_toml, todo, workers, lambda line: (append(line), bar.update(1)),
+                      states=states, sequential=sequential)
+    except BaseException as e:  # noqa: BLE001
+        # Ctrl-C, also when Mitsuba re-raised it from inside a render as another exception.
+        from ..runtime import is_interrupt
+
+        if not is_interrupt(e):
+            raise
         interrupted = True
     finally:
         os.close(fd)
@@ -352,7 +649,38 @@ def generate(cfg: DatasetConfig, out_dir, workers: int = 1, overwrite: bool = Fa
     return summarize(out)
 
 
-def _run_pool(out_dir: str, cfg_toml: str, todo, workers: int, on_line):
+def _same_config(old: dict | None, cfg: DatasetConfig) -> bool:
+    """Is the config recorded in an existing dataset.json ``cfg``? Keys added to alight
+    since it was written take their defaults (so older datasets still resume)."""
+    if not isinstance(old, dict):
+        return False
+    try:
+        return _config.from_dict(DatasetConfig, old) == cfg
+    except (ConfigError, TypeError, ValueError):
+        return False
+
+
+def _auto_exposure(c: DatasetConfig) -> bool:
+    return c.camera.sensor.model == "physical" and c.camera.sensor.exposure == "auto"
+
+
+def _resume_states(seq: Sequence, ks: list[int], done: dict[int, str]) -> dict | None:
+    """Auto-exposure: frame k -> its exposure from the record of frame k-1, where that
+    frame is done and k is not (the records' ``sensor.next``)."""
+    if not _auto_exposure(seq.config):
+        return None
+    out = {}
+    for k in ks:
+        prev = done.get(seq.first_frame + k - 1) if k > 0 else None
+        if prev is not None:
+            nxt = (json.loads(prev).get("sensor") or {}).get("next")
+            if nxt is not None:
+                out[k] = {"exposure_time_s": float(nxt["exposure_time_s"]), "gain": float(nxt["gain"])}
+    return out
+
+
+def _run_pool(out_dir: str, cfg_toml: str, todo, workers: int, on_line, states: dict | None = None,
+              sequential: set | None = None):
     import multiprocessing as mp
     import queue as _q
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -363,13 +691,15 @@ def _run_pool(out_dir: str, cfg_toml: str, todo, workers: int, on_line):
     # worker per sequence (each chunk pays one scene build + kernel compile).
     n_seq = len(todo)
     pieces = max(1, -(-2 * workers // n_seq)) if n_seq < 2 * workers else 1
+    # An auto-exposure sequence is one chunk: its frames depend on the ones before.
     chunks = []
     for s, ks in todo:
-        step = -(-len(ks) // pieces)
+        step = len(ks) if s in (sequential or ()) else -(-len(ks) // pieces)
         chunks += [(s, ks[j:j + step]) for j in range(0, len(ks), step)]
+    states = states or {}
     ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init, initargs=(q,))
     try:
-        pending = {ex.submit(_worker_task, out_dir, cfg_toml, s, ks) for s, ks in chunks}
+        pending = {ex.submit(_worker_task, out_dir, cfg_toml, s, ks, states.get(s)) for s, ks in chunks}
         while pending:
             try:
                 while True:

@@ -27,7 +27,9 @@ class TagTruth:
     ``visible``: in frame and the line of sight unobstructed (``visible_fraction``
     >= 0.99); ``side_px``: mean edge length of the projected square;
     ``shadow_fraction``: fraction of the printed tag area in the sun's shadow, from
-    occlusion rays (not pixels)."""
+    occlusion rays (not pixels). With a distorting lens ``corners_px`` are the
+    distorted corners (as delivered) and ``corners_undistorted_px`` the ideal pinhole
+    ones; without one the latter is None and not written."""
 
     family: str
     tag_id: int
@@ -40,6 +42,7 @@ class TagTruth:
     visible_fraction: float
     side_px: float
     shadow_fraction: float
+    corners_undistorted_px: list | None = None
 
     def corners(self) -> np.ndarray | None:
         return None if self.corners_px is None else np.asarray(self.corners_px, dtype=float)
@@ -47,7 +50,11 @@ class TagTruth:
 
 @dataclass(frozen=True)
 class FrameRecord:
-    """One frame: index, sequence, time [s], files, poses, platform state, sun, exposure, tags."""
+    """One frame: index, sequence, time [s], files, poses, platform state, sun, exposure, tags.
+
+    Optional (written only when set, so datasets without them keep their bytes):
+    ``sensor`` the frame's sensor state (exposure time, gain, white balance, auto-exposure
+    metering and the next frame's exposure), ``png16`` the 16-bit linear image's path."""
 
     frame: int
     sequence: int
@@ -63,10 +70,19 @@ class FrameRecord:
     sun: dict
     exposure: float
     tags: tuple[TagTruth, ...]
+    sensor: dict | None = None
+    png16: str | None = None
+
+    _OPTIONAL = ("sensor", "png16")
+    _TAG_OPTIONAL = ("corners_undistorted_px",)
 
     def to_json(self) -> str:
         d = asdict(self)
-        d["tags"] = [asdict(t) for t in self.tags]
+        d["tags"] = [{k: v for k, v in asdict(t).items() if not (k in self._TAG_OPTIONAL and v is None)}
+                     for t in self.tags]
+        for k in self._OPTIONAL:
+            if d[k] is None:
+                del d[k]
         return json.dumps(d, separators=(",", ":"), sort_keys=True)
 
     @staticmethod

@@ -8,6 +8,23 @@ rewritten from their rest geometry and the new pose.
 
 Shadow fractions and visibility come from the same Mitsuba scene (occlusion rays), not
 from pixels.
+
+Camera models (``CameraConfig.model``): ``rgb`` renders Mitsuba's RGB variant with each
+surface's linear-sRGB reflectance under D65; ``spectral`` renders the spectral variant
+with every diffuse surface's measured reflectance spectrum (``scenes.materials``) and a
+``specfilm`` whose three bands are the camera's channel sensitivities
+(``render.spectral``), so each channel integrates the scene's spectrum against the
+camera's curve. The tag keeps one ``blendbsdf`` driven by its bit mask in both, so each
+cell is exactly one ink. A lens (``render.camera.Lens``) is applied after rendering.
+
+A passing cloud (``SunConfig.cloud``) dims the direct sun only. Mitsuba bakes sunsky's
+``sun_scale`` into the compiled kernel (a new value recompiles, ~4 s), so with sunsky a
+clouded sequence renders the sun and the sky as two passes (each compiled once) and
+sums ``f(t) sun + sky``: twice the render cost per frame. The directional model's
+irradiance is an opaque parameter and is simply updated per frame.
+
+Mitsuba's variant is process-global: every renderer re-selects its own before calling
+Mitsuba, so RGB and spectral renderers can live in one process.
 """
 
 from __future__ import annotations
@@ -21,16 +38,37 @@ from .. import frames
 from ..config import param
 from ..scenes import meshes, tags
 from ..scenes.casters import caster_mesh
-from ..scenes.materials import print_inks, reflectance_rgb
+from ..scenes.materials import print_inks, reflectance_rgb, reflectance_spectrum
 from ..scenes.quadrotor import quadrotor_mesh
 from ..scenes.scenario import TAG_LIFT, ScenarioConfig, WorldState, pad_design
-from ..scenes.sun import SUN_APERTURE_DEG, sun_disk_directions_W
+from ..scenes.sun import SUN_APERTURE_DEG, cloud_active, sun_cloud_factor, sun_disk_directions_W
 from .backend import load_mitsuba
-from .camera import CameraConfig, T_WM_from_T_WC, intrinsics
+from .camera import CameraConfig, T_WM_from_T_WC, intrinsics, make_lens
+from .spectral import CameraSensitivities, camera_sensitivities, irregular, specfilm_bands
 
 # Lit white paper maps to this fraction of full scale at the metered exposure,
 # leaving headroom for specular-free highlights (and the sky) before clipping.
 EXPOSURE_KEY_WHITE = 0.8
+_LUMA = np.array([0.2126, 0.7152, 0.0722])
+# Seed offsets of the extra passes of one frame (sky pass of a clouded sequence,
+# motion-blur sub-frames): odd 32-bit constants, so the passes draw other samples.
+_SKY_PASS_SEED = 0x5BD1E995
+_SUBFRAME_SEED = 0x9E3779B1
+
+
+@dataclass(frozen=True, eq=False)
+class Metering:
+    """What the metering renders measured (full sun and sky, horizontal surface):
+    ``white_linear`` (3,) a perfect white reflector, ``ink_linear`` (3,) the print's light
+    ink, ``white_balance`` (3,) the gains that make white neutral (1 for the RGB camera,
+    whose images stay as they were), ``exposure`` the ideal sensor's factor: the lit light
+    ink at ``EXPOSURE_KEY_WHITE`` of full scale in luminance (RGB camera, as alight always
+    metered) or in its brightest white-balanced channel (spectral camera)."""
+
+    exposure: float
+    white_linear: np.ndarray
+    ink_linear: np.ndarray
+    white_balance: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -60,13 +98,39 @@ class SceneRenderer:
     """
 
     def __init__(self, scenario: ScenarioConfig, camera: CameraConfig, render: RenderConfig, threads: int | None = None):
-        mi, dr, choice = load_mitsuba(render.variant, spectral=False, threads=threads)
+        self.spectral = camera.model == "spectral"
+        mi, dr, choice = load_mitsuba(render.variant, spectral=self.spectral, threads=threads)
+        if ("spectral" in choice.variant) != self.spectral:
+            raise ValueError(f"render.variant {choice.variant!r} does not match camera.model {camera.model!r}")
         self.mi, self.dr, self.variant_choice = mi, dr, choice
         self.scenario, self.camera, self.render_cfg = scenario, camera, render
         self.K = intrinsics(camera)
+        self.lens = make_lens(camera)
+        self.sensitivities: CameraSensitivities | None = (
+            camera_sensitivities(camera.sensitivities, camera.narrowband_peaks_nm, camera.narrowband_fwhm_nm)
+            if self.spectral else None)
         self.design = pad_design(scenario.tag)
         self.pad_side = tags.pad_side(self.design)
+        self._metering: Metering | None = None
         self._build()
+
+    def _activate(self) -> None:
+        """Select this renderer's Mitsuba variant (process-global) before calling Mitsuba."""
+        if self.mi.variant() != self.variant_choice.variant:
+            self.mi.set_variant(self.variant_choice.variant)
+
+    def _surface(self, name: str) -> dict:
+        """Diffuse BSDF of ink/surface ``name``: its spectrum (spectral) or linear sRGB (RGB)."""
+        if self.spectral:
+            sp = reflectance_spectrum(name)
+            return {"type": "diffuse", "reflectance": irregular(sp.wavelengths_nm, sp.values)}
+        return _diffuse(reflectance_rgb(name))
+
+    def _film(self, width: int, height: int) -> dict:
+        if self.spectral:
+            return {"type": "specfilm", "width": width, "height": height, "rfilter": {"type": "box"},
+                    "component_format": "float32", **specfilm_bands(self.sensitivities)}
+        return {"type": "hdrfilm", "width": width, "height": height, "rfilter": {"type": "box"}, "pixel_format": "rgb"}
 
     # ------------------------------------------------------------------ build
     def _mesh(self, name: str, m: meshes.TriMesh, bsdf: dict):
@@ -110,40 +174,55 @@ class SceneRenderer:
         if sc.quadrotor.cast_shadow:
             self._rest["quad"] = quadrotor_mesh(sc.quadrotor)
 
+        self.inks = {"dark": dark, "light": light}
         mask, _side = tags.pad_mask(self.design)
         tag_bsdf = {"type": "blendbsdf", "weight": _bitmap(mi, mask.astype(np.float32)),
-                    "bsdf_0": _diffuse(self.ink_rgb["dark"]), "bsdf_1": _diffuse(self.ink_rgb["light"])}
+                    "bsdf_0": self._surface(dark), "bsdf_1": self._surface(light)}
 
+        # With barrel distortion the pinhole image is rendered with a margin (same focal
+        # length, wider field): render/camera.py Lens.
+        distorts = self.lens is not None and self.lens.distorts
+        W, H = self.lens.render_size if distorts else (self.camera.width_px, self.camera.height_px)
         scene = {
             "type": "scene",
             "integrator": {"type": "path", "max_depth": self.render_cfg.max_depth},
             "sensor": {
                 "type": "perspective",
-                "fov": self.camera.fov_deg,
+                "fov": self.lens.render_fov_deg() if distorts else self.camera.fov_deg,
                 "fov_axis": "x",
                 "near_clip": 0.01,
                 "far_clip": 5000.0,
                 "to_world": mi.ScalarTransform4f(np.eye(4)),
-                "film": {"type": "hdrfilm", "width": self.camera.width_px, "height": self.camera.height_px,
-                         "rfilter": {"type": "box"}, "pixel_format": "rgb"},
+                "film": self._film(W, H),
                 "sampler": {"type": "multijitter", "sample_count": self.render_cfg.spp},
             },
             "ground": {"type": "rectangle", "to_world": mi.ScalarTransform4f().scale([1000.0, 1000.0, 1.0]),
-                       "bsdf": _diffuse(reflectance_rgb(sc.ground_reflectance))},
-            "platform": self._mesh("platform", self._rest["platform"], _diffuse(reflectance_rgb(sc.platform.body_reflectance))),
-            "deck": self._mesh("deck", self._rest["deck"], _diffuse(self.ink_rgb["light"])),
+                       "bsdf": self._surface(sc.ground_reflectance)},
+            "platform": self._mesh("platform", self._rest["platform"], self._surface(sc.platform.body_reflectance)),
+            "deck": self._mesh("deck", self._rest["deck"], self._surface(light)),
             "tag": self._mesh("tag", self._rest["tag"], tag_bsdf),
         }
         if "quad" in self._rest:
-            scene["quad"] = self._mesh("quad", self._rest["quad"], _diffuse(reflectance_rgb("neutral3.5")))
+            scene["quad"] = self._mesh("quad", self._rest["quad"], self._surface("neutral3.5"))
         for i, c in enumerate(sc.casters):
-            scene[f"caster{i}"] = self._mesh(f"caster{i}", caster_mesh(c), _diffuse(reflectance_rgb(c.reflectance)))
+            scene[f"caster{i}"] = self._mesh(f"caster{i}", caster_mesh(c), self._surface(c.reflectance))
         scene.update(self._emitters())
         self.scene = mi.load_dict(scene)
         self.params = mi.traverse(self.scene)
         self._moving = {"platform": "P", "deck": "P", "tag": "P"}
         if "quad" in self._rest:
             self._moving["quad"] = "B"
+        s = sc.sun
+        # sunsky + cloud: sun and sky in two passes (module doc); directional: update.
+        self._split_sun = cloud_active(s) and s.model == "sunsky" and s.sun_scale > 0.0
+        self._sun_factor = 1.0  # cloud factor the directional sun's parameter holds now
+        self._sun_key, self._sun_value0 = None, None
+        if s.model == "directional" and cloud_active(s) and "sun.to_world" in self.params.keys():
+            # RGB: the irradiance colour; spectral: an 'rgb' emitter spectrum is stored as
+            # upsampling coefficients times a D65 table, so the table is what scales.
+            self._sun_key = next(k for k in ("sun.irradiance.d65.values", "sun.irradiance.value") if k in self.params.keys())
+            v = self.params[self._sun_key]
+            self._sun_value0 = type(v)(v)
 
     def _emitters(self) -> dict:
         from ..scenes.sun import direction_to_sun_W, sun_angles_deg
@@ -155,16 +234,24 @@ class SceneRenderer:
             return {"sun": {"type": "sunsky", "sun_direction": [float(x) for x in d], "turbidity": s.turbidity,
                             "sun_scale": s.sun_scale, "sky_scale": s.sky_scale,
                             "sun_aperture": SUN_APERTURE_DEG, "albedo": 0.2}}
-        return {
+        out = {
             "sun": {"type": "directional", "direction": [float(-x) for x in d],
                     "irradiance": {"type": "rgb", "value": s.directional_irradiance * s.sun_scale}},
             "sky": {"type": "constant", "radiance": {"type": "rgb", "value": s.directional_sky_radiance * s.sky_scale}},
         }
+        if self.spectral:
+            # The spectral variant cannot build an emitter of zero power (its wavelength
+            # distribution has no mass): leave such an emitter out.
+            if s.directional_irradiance * s.sun_scale == 0.0:
+                del out["sun"]
+            if s.directional_sky_radiance * s.sky_scale == 0.0:
+                del out["sky"]
+        return out
 
     # ------------------------------------------------------------------ pose
     def set_state(self, st: WorldState) -> None:
         """Move camera, platform, deck, tag and quadrotor to the poses of ``st``."""
-        mi = self.mi
+        self._activate()
         for name, frame in self._moving.items():
             T = st.T_WP if frame == "P" else st.T_WB
             v = frames.transform_points(T, self._rest[name].vertices).astype(np.float32)
@@ -176,17 +263,69 @@ class SceneRenderer:
     def _scalar(self) -> bool:
         return self.variant_choice.variant.startswith("scalar")
 
-    def render(self, st: WorldState, seed: int, spp: int | None = None) -> np.ndarray:
-        """Linear RGB radiance (H, W, 3) float32 of the frame ``st`` with Mitsuba ``seed``."""
-        self.set_state(st)
-        img = self.mi.render(self.scene, seed=int(seed) & 0xFFFFFFFF, spp=spp or self.render_cfg.spp)
+    def _render_pinhole(self, t: float, seed: int, spp: int | None) -> np.ndarray:
+        """The pinhole image (Hr, Wr, 3) float32 at the current pose, with the sun dimmed
+        by the cloud at time ``t`` [s]."""
+        mi, p = self.mi, self.params
+        spp = spp or self.render_cfg.spp
+        sun = self.scenario.sun
+        f = sun_cloud_factor(sun, t)
+        if self._split_sun:
+            p["sun.sun_scale"], p["sun.sky_scale"] = sun.sun_scale, 0.0
+            p.update()
+            a = np.array(mi.render(self.scene, seed=int(seed) & 0xFFFFFFFF, spp=spp), dtype=np.float32)[..., :3]
+            p["sun.sun_scale"], p["sun.sky_scale"] = 0.0, sun.sky_scale
+            p.update()
+            b = np.array(mi.render(self.scene, seed=(int(seed) ^ _SKY_PASS_SEED) & 0xFFFFFFFF, spp=spp),
+                         dtype=np.float32)[..., :3]
+            return (np.float32(f) * a + b).astype(np.float32)
+        if self._sun_key is not None and f != self._sun_factor:
+            p[self._sun_key] = self._sun_value0 * f
+            p.update()
+            self._sun_factor = f
+        img = mi.render(self.scene, seed=int(seed) & 0xFFFFFFFF, spp=spp)
         return np.array(img, dtype=np.float32)[..., :3]
+
+    def _lens(self, img: np.ndarray) -> np.ndarray:
+        return img if self.lens is None else self.lens.apply(img)
+
+    def render(self, st: WorldState, seed: int, spp: int | None = None) -> np.ndarray:
+        """Linear radiance (H, W, 3) float32 of the frame ``st`` with Mitsuba ``seed``, as
+        it reaches the sensor (after the lens, if the camera has one). RGB camera:
+        linear RGB; spectral camera: the channels R, G, B of its sensitivities."""
+        self.set_state(st)
+        return self._lens(self._render_pinhole(st.t, seed, spp))
+
+    def render_exposure(self, st: WorldState, sub_states, seed: int, spp: int | None = None) -> np.ndarray:
+        """Motion blur: the mean of the renders at ``sub_states`` (poses spread over the
+        exposure), each with its own seed derived from ``seed``; the scene is left at ``st``
+        (the frame's mid-exposure pose, for the ground truth). Costs len(sub_states) renders."""
+        acc = None
+        for j, sub in enumerate(sub_states):
+            self.set_state(sub)
+            img = self._render_pinhole(sub.t, (int(seed) + j * _SUBFRAME_SEED) & 0xFFFFFFFF, spp)
+            acc = img.astype(np.float64) if acc is None else acc + img
+        self.set_state(st)
+        return self._lens((acc / len(sub_states)).astype(np.float32))
 
     # ------------------------------------------------------------ exposure
     def metering_exposure(self) -> float:
         """Exposure that maps lit white paper (this print's light ink under the full sun
         and sky) to ``EXPOSURE_KEY_WHITE``: metered by rendering a small white
         horizontal plane lit by this scenario's emitters alone."""
+        return self.metering().exposure
+
+    def metering(self) -> Metering:
+        """Meter the scene's light once (cached): see :class:`Metering`. The RGB camera
+        renders a white plane and scales by the ink's RGB reflectance (its exposure is
+        what alight always used); the spectral camera renders a white plane and the
+        light ink itself, through its own channel curves."""
+        if self._metering is None:
+            self._activate()
+            self._metering = self._meter_spectral() if self.spectral else self._meter_rgb()
+        return self._metering
+
+    def _meter_rgb(self) -> Metering:
         mi = self.mi
         scene = mi.load_dict({
             "type": "scene",
@@ -204,11 +343,44 @@ class SceneRenderer:
         white = float(np.dot(self.ink_rgb["light"], [0.2126, 0.7152, 0.0722]))
         if not math.isfinite(lum) or lum <= 0:
             raise RuntimeError("metering render returned no light: check the sun and sky settings")
-        return EXPOSURE_KEY_WHITE / (lum * white)
+        white_linear = img.reshape(-1, 3).mean(axis=0)
+        return Metering(EXPOSURE_KEY_WHITE / (lum * white), white_linear,
+                        white_linear * np.asarray(self.ink_rgb["light"]), np.ones(3))
+
+    def _meter_spectral(self) -> Metering:
+        """White plane, then the same plane with the light ink's spectrum (one scene, the
+        reflectance updated in place: one kernel)."""
+        mi = self.mi
+        sp = reflectance_spectrum(self.inks["light"])
+        scene = mi.load_dict({
+            "type": "scene",
+            "integrator": {"type": "path", "max_depth": 2},
+            "sensor": {"type": "perspective", "fov": 20.0,
+                       "to_world": mi.ScalarTransform4f().look_at(origin=[0, 0, 2], target=[0, 0, 0], up=[0, 1, 0]),
+                       "film": self._film(8, 8),
+                       "sampler": {"type": "multijitter", "sample_count": 256}},
+            "plane": {"type": "rectangle", "to_world": mi.ScalarTransform4f().scale([50.0, 50.0, 1.0]),
+                      "bsdf": {"type": "diffuse", "reflectance": irregular(sp.wavelengths_nm, np.ones(len(sp.values)))}},
+            **self._emitters(),
+        })
+        white = np.array(mi.render(scene, seed=0), dtype=np.float64)[..., :3].reshape(-1, 3).mean(axis=0)
+        p = mi.traverse(scene)
+        key = "plane.bsdf.reflectance.values"
+        p[key] = type(p[key])(np.asarray(sp.values, dtype=np.float32))
+        p.update()
+        ink = np.array(mi.render(scene, seed=0), dtype=np.float64)[..., :3].reshape(-1, 3).mean(axis=0)
+        if not (np.all(white > 0) and np.all(np.isfinite(white)) and float(ink @ _LUMA) > 0):
+            raise RuntimeError(f"metering render returned no light in some channel (white {white}): "
+                               "check the sun and sky settings and the camera's sensitivities")
+        wb = white[1] / white
+        # The brightest white-balanced channel of the lit ink at the key, not its
+        # luminance: a saturated ink metered on luminance clips its main channel.
+        return Metering(EXPOSURE_KEY_WHITE / float(np.max(wb * ink)), white, ink, wb)
 
     # ------------------------------------------------------------ rays
     def _ray_test(self, o: np.ndarray, d: np.ndarray, maxt: np.ndarray | float | None = None) -> np.ndarray:
         """Occlusion test for rays (N, 3) origins/directions; returns bool (N,)."""
+        self._activate()
         mi = self.mi
         n = len(o)
         if maxt is None:

@@ -4,8 +4,11 @@ The spectra are colour-science's ColorChecker N Ohta patches (measured, 380-780 
 The RGB variants of the renderer need one linear-sRGB reflectance per surface: we
 integrate the spectrum against the CIE 1931 2-degree observer under illuminant D65 and
 convert XYZ to linear sRGB (D65 white point, so a spectrally flat grey maps to equal
-RGB). The spectra themselves are kept (``reflectance_spectrum``) for the physical
-camera, which renders spectrally.
+RGB). The spectral camera (``camera.model = "spectral"``) renders with the spectra
+themselves (``reflectance_spectrum``): every diffuse surface (inks, paper, ground, deck,
+vehicle, quadrotor, casters) gets its measured curve as a Mitsuba 'irregular' spectrum,
+so a channel sees the product of illuminant, reflectance and its own sensitivity at
+every wavelength, not the product of three RGB numbers.
 """
 
 from __future__ import annotations

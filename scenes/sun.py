@@ -7,13 +7,16 @@ solar position" formulas (fractional year, equation of time, declination; about
 0.5 deg accurate, ample for shadows); we compute the direction ourselves and hand
 Mitsuba's ``sunsky`` a ``sun_direction`` so that the renderer and the geometric
 shadow ground truth share one sun.
+
+A passing cloud (``CloudConfig``) scales the direct sun's radiance over time
+(``sun_cloud_factor``); the sky and the shadow geometry are unchanged.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -21,6 +24,19 @@ from ..config import param
 
 # Mean angular diameter of the sun's disk [deg] (also Mitsuba sunsky's default aperture).
 SUN_APERTURE_DEG = 0.5338
+
+
+@dataclass(frozen=True)
+class CloudConfig:
+    """A cloud passing in front of the sun: the direct sun's radiance is scaled by
+    ``sun_cloud_factor`` (1 outside, ``transmittance`` under the cloud's core, smooth
+    edges of ``edge_s``); the sky is unchanged. ``transmittance = 1`` (the default) is no
+    cloud."""
+
+    transmittance: float = param(1.0, ge=0.0, le=1.0, doc="fraction of direct sunlight through the cloud's core (1 = no cloud)")
+    start_s: float = param(0.0, ge=0.0, doc="time the cloud's leading edge starts to cover the sun [s]")
+    edge_s: float = param(0.5, ge=0.0, doc="time for an edge to cross the sun [s] (0 = a step)")
+    duration_s: float = param(1.0, ge=0.0, doc="time the core covers the sun [s]")
 
 
 @dataclass(frozen=True)
@@ -39,6 +55,7 @@ class SunConfig:
     sky_scale: float = param(1.0, ge=0.0, doc="scale of the sky's radiance")
     directional_irradiance: float = param(3.0, gt=0.0, doc="'directional' model: sun irradiance normal to the rays")
     directional_sky_radiance: float = param(0.3, ge=0.0, doc="'directional' model: constant sky radiance")
+    cloud: CloudConfig = field(default_factory=CloudConfig)
 
     def __post_init__(self):
         if self.time_utc:
@@ -50,6 +67,29 @@ class SunConfig:
             if el <= 0.0:
                 raise ValueError(f"the sun is below the horizon (elevation {el:.1f} deg) at time_utc "
                                  f"{self.time_utc} for latitude {self.latitude_deg}, longitude {self.longitude_deg}")
+
+
+def cloud_active(cfg: SunConfig) -> bool:
+    """Does a cloud dim the sun at some time?"""
+    return cfg.cloud.transmittance < 1.0
+
+
+def sun_cloud_factor(cfg: SunConfig, t: float) -> float:
+    """Factor (in [transmittance, 1]) on the direct sun at time ``t`` [s]: smoothstep
+    edges ``3 x^2 - 2 x^3`` of ``edge_s`` around a core of ``duration_s`` from ``start_s``."""
+    c = cfg.cloud
+    if c.transmittance >= 1.0:
+        return 1.0
+
+    def edge(x: float) -> float:  # 0 before, 1 after the edge
+        if c.edge_s <= 0.0:
+            return 1.0 if x >= 0.0 else 0.0
+        u = min(max(x / c.edge_s, 0.0), 1.0)
+        return u * u * (3.0 - 2.0 * u)
+
+    t = float(t)
+    cover = edge(t - c.start_s) * (1.0 - edge(t - (c.start_s + c.edge_s + c.duration_s)))
+    return 1.0 - (1.0 - c.transmittance) * cover
 
 
 def _parse_utc(text: str) -> _dt.datetime:
