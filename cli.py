@@ -73,13 +73,12 @@ def cmd_render(args) -> int:
 
 
 def cmd_score(args) -> int:
-    from .detector.pipeline import DetectorConfig
     from .eval.score import ScoreConfig, score
 
     variants = [v.strip() for v in args.variants.split(",") if v.strip()]
     if not variants:
         raise ConfigError("--variants", "give at least one variant, e.g. gray,invariant+window")
-    det = DetectorConfig(backend=args.backend, quad_decimate=args.quad_decimate, alpha=args.alpha)
+    det = _detector_config(args)
     out = args.out or str(Path(args.dataset) / "scores")
     s = score(args.dataset, variants, out, ScoreConfig(detector=det), progress=not args.quiet)
     print(s["table"])
@@ -87,10 +86,21 @@ def cmd_score(args) -> int:
     return 0
 
 
+def _detector_config(args):
+    """DetectorConfig from the CLI flags, validated like a config file (errors name the key)."""
+    from .config import from_dict
+    from .detector.pipeline import DetectorConfig
+
+    d = {"backend": args.backend, "quad_decimate": args.quad_decimate}
+    if args.alpha is not None:
+        d["alpha"] = args.alpha
+    return from_dict(DetectorConfig, d, "detector")
+
+
 def cmd_detect(args) -> int:
     import numpy as np
 
-    from .detector.pipeline import DetectorConfig, TagDetector, parse_variant
+    from .detector.pipeline import TagDetector, parse_variant
     from .render.imageio import read_exr, read_png, write_png
     from .render.sensor import srgb_encode
     from .scenes import tags as _tags
@@ -119,18 +129,27 @@ def cmd_detect(args) -> int:
             fx, fy, cx, cy = (float(t) for t in args.K.split(","))
         except ValueError:
             raise ConfigError("--K", f"expected fx,fy,cx,cy, got {args.K!r}") from None
+        if not (fx > 0 and fy > 0 and np.isfinite([fx, fy, cx, cy]).all()):
+            raise ConfigError("--K", f"focal lengths must be > 0 and all values finite, got {args.K!r}")
         K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
     else:
+        if not 0 < args.fov_deg < 180:
+            raise ConfigError("--fov-deg", f"{args.fov_deg} is out of range (allowed: > 0 and < 180)")
         fx = (W / 2) / np.tan(np.radians(args.fov_deg) / 2)
         K = np.array([[fx, 0, W / 2 - 0.5], [0, fx, H / 2 - 0.5], [0, 0, 1.0]])
-    ids = [int(t) for t in args.ids.split(",")] if args.ids else list(range(_tags.family_layout(args.family).ncodes))
+    ncodes = _tags.family_layout(args.family).ncodes
+    try:
+        ids = [int(t) for t in args.ids.split(",")] if args.ids else list(range(ncodes))
+    except ValueError:
+        raise ConfigError("--ids", f"expected comma-separated integers, got {args.ids!r}") from None
+    if any(not 0 <= i < ncodes for i in ids):
+        raise ConfigError("--ids", f"{args.family} ids are 0..{ncodes - 1}, got {args.ids!r}")
     if args.tag_size is not None and not args.tag_size > 0:
         raise ConfigError("--tag-size", f"must be > 0, got {args.tag_size}")
     if args.variant != "gray" and ("window" in args.variant or "resize" in args.variant):
         print("note: window/resize need a previous frame; on a single image they search the full frame", file=sys.stderr)
     targets = {(args.family, i): (args.tag_size, 0) for i in ids}
-    det = TagDetector(v, DetectorConfig(backend=args.backend, quad_decimate=args.quad_decimate, alpha=args.alpha),
-                      K, targets=targets)
+    det = TagDetector(v, _detector_config(args), K, targets=targets)
     fd = det.process(srgb8=srgb, linear=linear)
     dets = [d for d in fd.detections if d.tag_id in ids]
     rows = [{"family": d.family, "id": d.tag_id, "corners_px": d.corners_px.tolist(), "hamming": d.hamming,
@@ -150,7 +169,7 @@ def cmd_detect(args) -> int:
 
         over = np.ascontiguousarray(srgb[..., ::-1])
         for d in dets:
-            pts = np.round((d.corners_px + 0.5) * 4).astype(np.int32)  # 2 fractional bits, pixel-edge origin
+            pts = np.round(d.corners_px * 4).astype(np.int32)  # 2 fractional bits; OpenCV draws in pixel-centre coordinates
             cv2.polylines(over, [pts], True, (0, 255, 0), 1, cv2.LINE_AA, shift=2)
             c0 = tuple(int(x) for x in np.round(d.corners_px[0]))
             cv2.circle(over, c0, 3, (0, 0, 255), -1)
@@ -179,23 +198,18 @@ def _config_or_default(cls, path):
 
 
 def cmd_land(args) -> int:
-    import dataclasses
-
     from .eval.land import format_metrics, load_scenario, run_landing
 
     cfg = load_scenario(None if args.config else args.scenario, args.config)
-    changes = {}
-    if args.camera:
-        changes["camera_mode"] = args.camera
-    if args.variant:
-        changes["variant"] = args.variant
-    if args.seed is not None:
-        changes["seed"] = args.seed
-    if changes:
-        try:
-            cfg = dataclasses.replace(cfg, **changes)
-        except ValueError as e:
-            raise ConfigError("--variant" if "variant" in str(e) else "", str(e)) from e
+    from .config import replace_path
+
+    for flag, key, value in (("--camera", "camera_mode", args.camera), ("--variant", "variant", args.variant),
+                             ("--seed", "seed", args.seed)):
+        if value is not None:
+            try:
+                cfg = replace_path(cfg, key, value)  # validated like the scenario file
+            except (ConfigError, ValueError) as e:
+                raise ConfigError(flag, str(e)) from e
     out = args.out or f"runs/{cfg.name}"
     try:
         m = run_landing(cfg, out, video=args.video, progress=not args.quiet)
@@ -219,7 +233,7 @@ def cmd_doctor(args) -> int:
     print(f"Mitsuba variant: {c.variant} ({c.reason})")
     print(f"libLLVM: {path or 'none'} ({reason})")
     try:
-        from .render.backend import load_mitsuba, versions
+        from .render.backend import load_mitsuba
 
         mi, dr, _ = load_mitsuba("auto")
         print(f"mitsuba {mi.__version__}, drjit {dr.__version__}; variants in this build: {', '.join(mi.variants())}")
@@ -334,7 +348,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         print(f"alight {args.verb}: error: {e}", file=sys.stderr)
         return 2
-    except (FileNotFoundError, ValueError) as e:
+    except (OSError, ValueError) as e:  # unreadable/unwritable paths, bad values
         print(f"alight {args.verb}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

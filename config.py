@@ -91,14 +91,13 @@ def _convert(key: str, tp, value):
     if origin in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
             return None
-        errors = []
         for a in args:
             if a is type(None):
                 continue
             try:
                 return _convert(key, a, value)
-            except ConfigError as e:
-                errors.append(str(e))
+            except ConfigError:
+                pass
         raise ConfigError(key, f"{value!r} does not fit {' | '.join(_type_name(a) for a in args)}")
     if dataclasses.is_dataclass(tp):
         if isinstance(value, tp):
@@ -166,7 +165,14 @@ def from_dict(cls, data: Mapping[str, Any] | None, where: str = ""):
     except ConfigError:
         raise
     except (ValueError, TypeError) as e:
-        raise ConfigError(where, str(e)) from e
+        # A cross-field check in __post_init__: when its message starts with a field
+        # name ("variant 'x' is not ..."), name that key in full.
+        msg = str(e)
+        head = msg.split(" ", 1)[0].rstrip(":")
+        if head in names:
+            key = f"{where}.{head}" if where else head
+            raise ConfigError(key, msg[len(head):].lstrip(": ") or msg) from e
+        raise ConfigError(where, msg) from e
     return obj
 
 
@@ -201,7 +207,12 @@ def load_toml(cls, path):
     try:
         return loads_toml(cls, text, str(p))
     except ConfigError as e:
-        raise ConfigError(e.key, f"{p}: {e}") from e
+        msg = str(e)
+        if e.key and msg.startswith(f"{e.key}: "):
+            msg = msg[len(e.key) + 2:]
+        if msg.startswith(f"{p}: "):
+            raise ConfigError(e.key, msg) from e  # the source is already named
+        raise ConfigError(e.key, f"{p}: {msg}") from e
 
 
 def _toml_value(v) -> str:

@@ -171,20 +171,21 @@ class TagDetector:
         s = 1.0
         if self.variant.resize and last is not None and last.T_CF is not None:
             s = resize_factor(float(np.linalg.norm(last.T_CF[:3, 3])), self.cfg.resize)
+        sxy = np.ones(2)
         if s != 1.0:
             h, w = img.shape[:2]
-            img = cv2.resize(img, (max(1, int(round(w * s))), max(1, int(round(h * s)))), interpolation=cv2.INTER_AREA)
-            K = scale_K(K, s)
+            w2, h2 = max(1, int(round(w * s))), max(1, int(round(h * s)))
+            img = cv2.resize(img, (w2, h2), interpolation=cv2.INTER_AREA)
+            sxy = np.array([w2 / w, h2 / h])  # the real factors: sides are rounded to pixels
+            K = scale_K(K, sxy[0], sxy[1])
         dets = self.backend.detect(np.ascontiguousarray(img), K=K, tag_sizes=self.sizes)
-        # Back to full-image pixel coordinates: undo the resize, then the crop.
+        # Back to full-image pixel coordinates: undo the resize, then the crop (for every
+        # detection: foreign ids are kept, for scoring as false detections).
         out = []
         off = np.array([roi.u0, roi.v0], dtype=float) if roi is not None else np.zeros(2)
         for d in dets:
-            if (d.family, d.tag_id) not in self.levels:
-                out.append(d)  # kept for scoring as a false detection
-                continue
-            c = (d.corners_px + 0.5) / s - 0.5 + off
-            m = (d.center_px + 0.5) / s - 0.5 + off
+            c = (d.corners_px + 0.5) / sxy - 0.5 + off
+            m = (d.center_px + 0.5) / sxy - 0.5 + off
             out.append(Detection(d.family, d.tag_id, c, m, d.hamming, d.margin, d.T_CF))
         ours = [d for d in out if (d.family, d.tag_id) in self.levels]
         chosen = None

@@ -106,11 +106,14 @@ def resize_factor(distance_m: float | None, cfg: ResizeConfig) -> float:
     return 0.5 if distance_m > cfg.near_m else 0.25
 
 
-def scale_K(K: np.ndarray, s: float) -> np.ndarray:
-    """Intrinsics of an image resized by ``s`` (pixel-centre convention)."""
+def scale_K(K: np.ndarray, s: float, s_y: float | None = None) -> np.ndarray:
+    """Intrinsics of an image resized by ``s`` (and ``s_y`` vertically when given: a
+    resize rounds each side to whole pixels, so the two real factors differ slightly)
+    in the pixel-centre convention."""
+    sy = s if s_y is None else s_y
     Ks = np.array(K, dtype=float)
     Ks[0, 0] *= s
-    Ks[1, 1] *= s
+    Ks[1, 1] *= sy
     Ks[0, 2] = (K[0, 2] + 0.5) * s - 0.5
-    Ks[1, 2] = (K[1, 2] + 0.5) * s - 0.5
+    Ks[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
     return Ks

@@ -100,8 +100,12 @@ class LandConfig:
 
     def __post_init__(self):
         parse_variant(self.variant)
-        if self.rates.physics_hz < self.rates.control_hz or self.rates.physics_hz < self.rates.camera_hz:
-            raise ValueError("rates.physics_hz must be at least control_hz and camera_hz")
+        r = self.rates
+        for name in ("control_hz", "camera_hz", "ekf_hz"):
+            ratio = r.physics_hz / getattr(r, name)
+            if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+                raise ValueError(f"rates.{name} = {getattr(r, name)} must divide rates.physics_hz = {r.physics_hz} "
+                                 f"(every tick falls on a physics step)")
 
 
 def load_scenario(name: str | None = None, config_file: str | None = None) -> LandConfig:
@@ -412,7 +416,7 @@ def _draw(png: np.ndarray, fd) -> np.ndarray:
     if fd.roi is not None:
         cv2.rectangle(img, (fd.roi.u0, fd.roi.v0), (fd.roi.u1 - 1, fd.roi.v1 - 1), (255, 200, 0), 1)
     for d in fd.detections:
-        pts = np.round((d.corners_px + 0.5) * 4).astype(np.int32)
+        pts = np.round(d.corners_px * 4).astype(np.int32)  # 2 fractional bits, pixel-centre coordinates
         cv2.polylines(img, [pts], True, (0, 255, 0), 1, cv2.LINE_AA, shift=2)
     return np.ascontiguousarray(img[..., ::-1])
 

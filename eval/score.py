@@ -65,7 +65,7 @@ def score_frame(rec: FrameRecord, fd, match_px: float) -> dict:
     """Per-frame score of one variant's detections ``fd`` against ``rec``'s ground truth."""
     truths = {(t.family, t.tag_id): t for t in rec.tags}
     any_visible = any(t.visible for t in rec.tags)
-    tags_out, n_false, matched = [], 0, set()
+    tags_out, n_false, matched = [], 0, {}
     for d in fd.detections:
         key = (d.family, d.tag_id)
         t = truths.get(key)
@@ -73,17 +73,17 @@ def score_frame(rec: FrameRecord, fd, match_px: float) -> dict:
             n_false += 1
             continue
         err = np.linalg.norm(d.corners_px - t.corners(), axis=1)
-        if err.max() > match_px:
-            n_false += 1
+        if err.max() > match_px or key in matched:
+            n_false += 1  # far from its tag, or a second detection of one tag
             continue
-        matched.add(key)
+        matched[key] = d
     for t in rec.tags:
         key = (t.family, t.tag_id)
         entry = {"family": t.family, "tag_id": t.tag_id, "level": t.level, "visible": t.visible,
                  "shadow_fraction": t.shadow_fraction, "side_px": t.side_px,
                  "range_m": float(np.linalg.norm(np.asarray(t.T_CF)[:3, 3])), "detected": key in matched}
         if key in matched:
-            d = next(x for x in fd.detections if (x.family, x.tag_id) == key)
+            d = matched[key]
             err = d.corners_px - t.corners()
             entry["corner_rmse_px"] = float(np.sqrt(np.mean(np.sum(err ** 2, axis=1))))
             if d.T_CF is not None:
@@ -122,12 +122,13 @@ def score_variant(dataset_dir, variant: str, cfg: ScoreConfig, progress=None) ->
         if rec.sequence != cur_seq:
             det = TagDetector(v, cfg.detector, K, _pad_of(meta, rec.sequence), alpha=alpha)
             cur_seq = rec.sequence
-        try:
+        try:  # only the image reads: a detector error is a bug to see, not an unreadable frame
             srgb = read_png(root / rec.png) if not v.invariant else None
             lin = read_exr(root / rec.exr) if v.invariant else None
             if srgb is not None and (srgb.ndim != 3 or srgb.dtype != np.uint8):
                 raise ValueError(f"{rec.png}: expected an 8-bit RGB PNG, got {srgb.dtype} {srgb.shape}")
-            fd = det.process(srgb8=srgb, linear=lin)
+            if lin is not None and (lin.ndim != 3 or lin.shape[2] != 3):
+                raise ValueError(f"{rec.exr}: expected an RGB EXR, got shape {lin.shape}")
         except (OSError, ValueError) as e:
             det.reset()  # a lost frame breaks the window's continuity
             out.append({"frame": rec.frame, "sequence": rec.sequence, "t": rec.t, "readable": False,
@@ -138,7 +139,7 @@ def score_variant(dataset_dir, variant: str, cfg: ScoreConfig, progress=None) ->
                                                   for t in rec.tags],
                         "n_false": 0, "detections": []})
         else:
-            out.append(score_frame(rec, fd, cfg.match_px))
+            out.append(score_frame(rec, det.process(srgb8=srgb, linear=lin), cfg.match_px))
         if progress is not None:
             progress.update(1)
     return out

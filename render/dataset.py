@@ -94,6 +94,11 @@ def expand(cfg: DatasetConfig) -> list[Sequence]:
             raise ConfigError(f"sweep[{i}].key", "required key is missing")
         if ax.key.startswith("sweep") or ax.key in ("seed", "name"):
             raise ConfigError(f"sweep[{i}].key", f"{ax.key!r} cannot be swept")
+        if ax.key.startswith("camera.") or ax.key in ("render.variant", "rate_hz"):
+            # One camera, variant and rate per dataset: dataset.json records one K and
+            # scoring uses it for every sequence. Make one dataset per camera instead.
+            raise ConfigError(f"sweep[{i}].key", f"{ax.key!r} cannot be swept (one camera, render variant and "
+                                                 f"frame rate per dataset: render one dataset per value)")
     combos = list(itertools.product(*[[(ax.key, v) for v in ax.values] for ax in cfg.sweep])) or [()]
     base = dataclasses.replace(cfg, sweep=())
     out, first = [], 0
@@ -174,6 +179,9 @@ def load_config(preset: str | None = None, config_file: str | None = None) -> Da
         raise ConfigError("", "give exactly one of --preset NAME or --config FILE.toml")
     if preset is not None:
         path = PRESET_DIR / f"{preset}.toml"
+        if preset.startswith("land-"):
+            raise ConfigError("--preset", f"{preset!r} is a closed-loop scenario: run it with "
+                                          f"`alight land --scenario {preset[5:]}`; dataset presets: {', '.join(list_presets())}")
         if not path.is_file():
             raise ConfigError("", f"unknown preset {preset!r}; presets: {', '.join(list_presets())}")
         cfg = _config.load_toml(DatasetConfig, path)
@@ -184,7 +192,8 @@ def load_config(preset: str | None = None, config_file: str | None = None) -> Da
 
 
 def list_presets() -> list[str]:
-    return sorted(p.stem for p in PRESET_DIR.glob("*.toml"))
+    # land-*.toml are closed-loop scenarios (`alight land --scenario`), not datasets.
+    return sorted(p.stem for p in PRESET_DIR.glob("*.toml") if not p.stem.startswith("land-"))
 
 
 def mitsuba_seed(run_seed: int, frame: int) -> int:
@@ -566,6 +575,13 @@ def _valid_done_lines(out: Path, n_total: int) -> dict[int, str]:
     return done
 
 
+def _clear_dataset_files(out: Path) -> None:
+    for sub in ("exr", "png", "png16"):
+        for f in (out / sub).glob("*"):
+            f.unlink()
+    (out / "frames.jsonl").unlink(missing_ok=True)
+
+
 def generate(cfg: DatasetConfig, out_dir, workers: int = 1, overwrite: bool = False, progress: bool = True) -> dict:
     """Render the dataset ``cfg`` into ``out_dir``, resuming what is already there.
 
@@ -589,16 +605,23 @@ def generate(cfg: DatasetConfig, out_dir, workers: int = 1, overwrite: bool = Fa
         except json.JSONDecodeError:
             old = None
         same = old is not None and _same_config(old.get("config"), cfg)
+        if same and old.get("variant") != meta["variant"]:
+            # Resuming with another Mitsuba variant (another machine: cuda/llvm/scalar)
+            # would mix renders in one dataset.
+            raise DatasetExistsError(f"{out} was rendered with Mitsuba variant {old.get('variant')!r} but this machine "
+                                     f"would use {meta['variant']!r}; set [render] variant = {old.get('variant')!r} to "
+                                     f"resume, or use --overwrite")
         if not same and not overwrite:
             raise DatasetExistsError(f"{out} already holds a dataset with a different config; "
                                      f"use --overwrite to replace it, or choose another --out")
         if not same:
-            for sub in ("exr", "png", "png16"):
-                for f in (out / sub).glob("*"):
-                    f.unlink()
-            (out / "frames.jsonl").unlink(missing_ok=True)
-    elif out.exists() and any(out.iterdir()) and not overwrite:
-        raise DatasetExistsError(f"{out} exists and is not an alight dataset; use --overwrite or choose another --out")
+            _clear_dataset_files(out)
+    elif out.exists() and not out.is_dir():
+        raise DatasetExistsError(f"{out} is a file, not a folder; choose another --out")
+    elif out.exists() and any(out.iterdir()):
+        if not overwrite:
+            raise DatasetExistsError(f"{out} exists and is not an alight dataset; use --overwrite or choose another --out")
+        _clear_dataset_files(out)  # never reuse frames of an unknown run
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(meta_path, meta_text)
     atomic_write_text(out / "config.toml", cfg_toml)

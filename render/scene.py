@@ -79,6 +79,14 @@ class RenderConfig:
     shadow_grid: int = param(24, ge=2, le=256, doc="tag shadow fraction: occlusion rays from a grid of this many points per side")
     shadow_disk_rings: int = param(2, ge=0, le=8, doc="sun disk sampled by the centre plus this many rings of 6 directions")
 
+    def __post_init__(self):
+        import re
+
+        if self.variant not in ("auto", "cuda", "llvm", "scalar") and not re.fullmatch(
+                r"(scalar|llvm_ad|cuda_ad)_(rgb|spectral)", self.variant):
+            raise ValueError(f"variant {self.variant!r} is not 'auto', 'cuda', 'llvm', 'scalar' or a Mitsuba "
+                             f"variant like 'llvm_ad_rgb' / 'scalar_spectral'")
+
 
 def _bitmap(mi, arr: np.ndarray):
     a = np.ascontiguousarray(arr, dtype=np.float32)
@@ -426,7 +434,7 @@ class SceneRenderer:
         return float(hit.mean())
 
     def visible_fraction(self, st: WorldState, spec: tags.TagSpec) -> float:
-        """Fraction of the tag's corner and grid points with a clear line of sight to the camera."""
+        """Fraction of a 6 x 6 grid of points on the tag with a clear line of sight to the camera."""
         pts = self.tag_grid_W(st.T_WF, spec, 6)
         c = st.T_WC[:3, 3]
         v = pts - c

@@ -7,7 +7,7 @@ C (OpenCV axes) is fixed in G by ``R_GC``: looking straight down with image-up
 = forward, i.e. ``z_C = -z_G``, ``y_C = -x_G``, ``x_C = -y_G``.
 
 A stabilised ("gimbal") mount keeps G level (roll and pitch of the body removed):
-``R_WG = Rz(yaw) @ Ry(pitch_g)`` with the joint pitch ``pitch_g`` (0 = straight down).
+``R_WG = Rz(yaw)``; the mount's forward tilt ``pitch_deg`` is part of ``R_GC``.
 A body-fixed mount (``mount = "body"``) rigidly attaches G to B.
 """
 

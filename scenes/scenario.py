@@ -35,9 +35,9 @@ TAG_LIFT = 0.001  # the tag lies 1 mm above the deck so the two never z-fight [m
 
 @dataclass(frozen=True)
 class TagConfig:
-    pad: str = param("tag36h11", doc="pad preset (scenes.tags.pad_preset): 'tag36h11', 'tag16h5-paper', "
+    pad: str = param("tag36h11", choices=tuple(_tags.PAD_PRESETS) + ("custom",), doc="pad preset (scenes.tags.pad_preset): 'tag36h11', 'tag16h5-paper', "
                                      "'tagCustom48h12-2level', or 'custom' with family/ids/sizes below")
-    family: str = param("tag36h11", doc="'custom' pad: tag family of every level")
+    family: str = param("tag36h11", choices=_tags.FAMILIES, doc="'custom' pad: tag family of every level")
     ids: tuple[int, ...] = param((0,), doc="'custom' pad: tag ids, outermost first")
     sizes: tuple[float, ...] = param((0.5,), gt=0.0, doc="'custom' pad: tag sizes [m] (AprilTag's tag size: the detected square's edge), outermost first")
     print: str = param("bw", choices=tuple(PRINTS), doc="'bw' black on white, 'bluegreen' blue cells on green ink")
@@ -45,6 +45,8 @@ class TagConfig:
     def __post_init__(self):
         if self.pad == "custom" and len(self.ids) != len(self.sizes):
             raise ValueError(f"ids ({len(self.ids)}) and sizes ({len(self.sizes)}) must have the same length")
+        if self.pad == "custom":
+            pad_design(self)  # ids in range, nesting geometry: fail here, naming this table
 
 
 @dataclass(frozen=True)
@@ -77,7 +79,7 @@ def pad_design(tag: TagConfig) -> _tags.PadDesign:
 @dataclass(frozen=True, eq=False)
 class WorldState:
     """All poses at time ``t`` [s]: ``T_WP`` platform, ``T_WB`` quadrotor body, ``T_WC``
-    camera (4, 4), ``T_WT`` tag centre (shared by all nested levels; axes of F),
+    camera (4, 4), ``T_WF`` tag centre (shared by all nested levels; axes of F),
     ``platform`` its two-wheel state, ``d_sun_W`` (3,) unit vector towards the sun."""
 
     t: float

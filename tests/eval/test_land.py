@@ -59,6 +59,8 @@ def test_bad_scenario_and_variant_named(tmp_path, capsys):
     assert "unknown scenario 'nope'" in capsys.readouterr().err
     with pytest.raises(ValueError, match="'windw'"):
         from_dict(LandConfig, {"variant": "invariant+windw"})
+    with pytest.raises(ValueError, match="camera_hz"):
+        from_dict(LandConfig, {"rates": {"camera_hz": 30.0}})  # 200 / 30 is not a whole number of steps
 
 
 def test_ctrl_c_leaves_a_valid_partial_run(tmp_path):

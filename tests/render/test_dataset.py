@@ -111,6 +111,10 @@ def test_other_config_refused_unless_overwrite(reference, tmp_path):
     ({"render": {"spp": 0}}, "render.spp"),
     ({"sweep": [{"key": "scenario.sun.elevation_deg", "values": [30.0, -1.0]}]}, "scenario.sun.elevation_deg"),
     ({"sweep": [{"key": "scenario.nope", "values": [1]}]}, "scenario.nope"),
+    ({"sweep": [{"key": "camera.fov_deg", "values": [60.0, 90.0]}]}, "camera.fov_deg"),  # one K per dataset
+    ({"render": {"variant": "llvm_rgb"}}, "render.variant"),
+    ({"scenario": {"tag": {"pad": "nope"}}}, "scenario.tag.pad"),
+    ({"scenario": {"tag": {"pad": "custom", "family": "tag16h5", "ids": [99], "sizes": [0.5]}}}, "scenario.tag"),
 ])
 def test_config_errors_name_the_key(patch, key):
     def merge(a, b):
@@ -129,6 +133,7 @@ def test_cli_config_error_before_rendering(tmp_path, capsys):
     assert main(["dataset", "--config", str(bad), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
     assert "camera.fov_deg" in err and str(bad) in err
+    assert err.count("camera.fov_deg") == 1 and err.count(str(bad)) == 1  # said once, not repeated
     assert not (tmp_path / "out").exists()
 
 
