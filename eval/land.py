@@ -96,6 +96,8 @@ class LandConfig:
                                                      "the down-looking camera must see the tag from here")
     track_offset: tuple[float, float, float] = param((-0.5, 0.0, 3.0), doc="tracking set-point relative to the tag in P [m]")
     replan_every_s: float = param(0.5, gt=0.0, doc="re-plan period while landing [s] (warm-started SQP)")
+    search_horizon_s: float = param(10.0, ge=0.0, doc="when the target is lost, search over its dead-reckoned "
+                                                      "position for this long [s] (chosen; the paper only climbs)")
     max_time_s: float = param(40.0, gt=0.0, le=3600.0, doc="give up after this much simulated time [s]")
 
     def __post_init__(self):
@@ -235,6 +237,7 @@ def run_landing(cfg: LandConfig, out_dir, video: bool = False, progress: bool = 
     rows, frames_log, plans, events = [], [], [], []
     n_frames = n_det = n_gated = 0
     det_since_ctrl = False  # a detection arrived since the last control tick
+    last_target = None  # (t, TargetState) of the last estimate, for the search when lost
     td = None
     video_frames: list[np.ndarray] = []
     detect_s: list[float] = []
@@ -323,9 +326,18 @@ def run_landing(cfg: LandConfig, out_dir, video: bool = False, progress: bool = 
                     if mode != "land":
                         land = None  # a go-around or recovery re-plans from scratch next time
                     if target is not None and mode in ("track", "discover", "land"):
+                        last_target = (t, target)
                         p_ref = target.point_W(cfg.track_offset)
                         v_ref, a_ff, yaw = target.v_W, target.a_W, target.theta
-                    else:  # no estimate (or recovering): climb to the recovery altitude where we are
+                    elif last_target is not None and t - last_target[0] < cfg.search_horizon_s:
+                        # Lost (recovering or searching): climb to the recovery altitude
+                        # over where the target should be now, dead-reckoned from the
+                        # last estimate at its speed and heading, so it comes back into view.
+                        t_last, tg = last_target
+                        p_pred = tg.p_W + tg.v_W * (t - t_last)
+                        p_ref = np.array([p_pred[0], p_pred[1], tag_z + cfg.mission.recovery_altitude_m])
+                        v_ref, a_ff, yaw = tg.v_W * np.array([1.0, 1.0, 0.0]), np.zeros(3), tg.theta
+                    else:  # nothing known: climb to the recovery altitude where we are
                         p_ref = np.array([q.p_W[0], q.p_W[1], tag_z + cfg.mission.recovery_altitude_m])
                         v_ref, a_ff, yaw = np.zeros(3), np.zeros(3), q.yaw
                     cmd, _ = tracker.update(1.0 / cfg.rates.control_hz, q.p_W, q.v_W, p_ref, v_ref, a_ff, yaw=yaw)
