@@ -242,6 +242,7 @@ def run_landing(cfg: LandConfig, out_dir, video: bool = False, progress: bool = 
     video_frames: list[np.ndarray] = []
     detect_s: list[float] = []
     wall0 = time.perf_counter()
+    wall_first = None
     interrupted = False
     status = "timeout"
     step = 0
@@ -250,15 +251,17 @@ def run_landing(cfg: LandConfig, out_dir, video: bool = False, progress: bool = 
     try:
         while step * dt < cfg.max_time_s:
             t = step * dt
-            gim = _plant.gimbal_state(q.R_WB, cfg.gimbal)
-            T_WC = _plant.camera_pose(q.T_WB, gim, sc.camera_mount)
             # ---- camera: capture now, measurement arrives after the latency
             if step % n_cam == 0:
+                gim = _plant.gimbal_state(q.R_WB, cfg.gimbal)
+                T_WC = _plant.camera_pose(q.T_WB, gim, sc.camera_mount)
                 st = world_state(cfg, ps, q, T_WC)
                 seed = int(np.random.SeedSequence([cfg.seed, n_frames]).generate_state(1, dtype=np.uint32)[0])
                 fd = camera.detect(st) if cfg.camera_mode == "geometric" else camera.detect(st, seed)
                 detect_s.append(fd.latency_s)
                 n_frames += 1
+                if n_frames == 1:
+                    wall_first = time.perf_counter()  # after the first frame's kernel compile
                 d = fd.chosen
                 z_W = None
                 if d is not None and d.T_CF is not None:
@@ -345,7 +348,7 @@ def run_landing(cfg: LandConfig, out_dir, video: bool = False, progress: bool = 
                 rows.append(_row(t, mode, q, ps, est, err, tag_z))
             # ---- plant and platform
             q = _plant.step(q, cmd, dt, cfg.plant, wind.advance(dt))
-            ps = _motion.advance(sc.platform.motion, ps, dt)
+            ps = _motion.advance(sc.platform.motion, ps, dt, substep=dt)  # exact arcs; inputs at mid-step
             step += 1
             if step % int(cfg.rates.physics_hz / 10) == 0:
                 bar.update(0.1)
@@ -361,6 +364,10 @@ def run_landing(cfg: LandConfig, out_dir, video: bool = False, progress: bool = 
     metrics = _metrics(cfg, status, td, t_end, wall, n_frames, n_det, n_gated, frames_log, rows, mission, plans,
                        detect_s, camera, ekf)
     metrics["events"] = events
+    # Steady state: from the end of the first frame (JIT compile) to the end.
+    if wall_first is not None and t_end > 1.0 / cfg.rates.camera_hz:
+        steady = time.perf_counter() - wall_first
+        metrics["real_time_factor_after_first_frame"] = (t_end - 1.0 / cfg.rates.camera_hz) / steady
     _write_outputs(out, cfg, metrics, rows, frames_log, video_frames)
     if interrupted:
         raise KeyboardInterrupt
@@ -515,7 +522,9 @@ def _video(out: Path, frames_: list[np.ndarray], fps: float) -> None:
 def format_metrics(m: dict) -> str:
     lines = [f"{m['scenario']}: {'LANDED' if m['landed'] else 'NOT LANDED'} - {m['reason']}",
              f"  camera: {m['camera']}; detector: {m['variant']}",
-             f"  sim {m['sim_time_s']:.1f} s in {m['wall_time_s']:.1f} s wall (real-time factor {m['real_time_factor']:.2f}x)",
+             f"  sim {m['sim_time_s']:.1f} s in {m['wall_time_s']:.1f} s wall (real-time factor {m['real_time_factor']:.2f}x"
+             + (f", {m['real_time_factor_after_first_frame']:.2f}x after the first frame's compile"
+                if m.get("real_time_factor_after_first_frame") else "") + ")",
              f"  detections {m['detections']}/{m['camera_frames']} frames ({100 * m['detection_rate']:.0f}%), "
              f"lost target {m['lost_target_count']}x, EKF resets {m['ekf_resets']}"]
     if m.get("estimator_position_rmse_m") is not None:

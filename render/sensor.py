@@ -126,11 +126,18 @@ class IdealSensor:
         self.white_balance = None if white_balance is None else np.asarray(white_balance, dtype=np.float64)
 
     def deliver(self, linear_rgb: np.ndarray, exposure: float, rng: np.random.Generator | None = None) -> np.ndarray:
-        lin = np.asarray(linear_rgb, dtype=np.float64) * exposure
+        # float32 with OpenCV's SIMD pow: 1.3 ms at 320x240 against 9 ms in float64
+        # numpy (the closed loop encodes every frame). It can differ from the float64
+        # formula by one code on values within ~1e-7 of a code boundary.
+        import cv2
+
+        lin = np.asarray(linear_rgb, dtype=np.float32) * np.float32(exposure)
         if self.white_balance is not None:
-            lin = lin * self.white_balance
-        enc = srgb_encode(lin)
-        return np.round(enc * 255.0).astype(np.uint8)
+            lin = lin * self.white_balance.astype(np.float32)
+        x = np.clip(lin, 0.0, 1.0, out=lin)
+        hi = cv2.pow(x, 1.0 / 2.4)
+        enc = np.where(x <= np.float32(0.0031308), np.float32(12.92) * x, np.float32(1.055) * hi - np.float32(0.055))
+        return cv2.convertScaleAbs(enc, alpha=255.0)  # enc >= 0: saturating round to uint8
 
     @staticmethod
     def linear16(linear_rgb: np.ndarray, exposure: float) -> np.ndarray:

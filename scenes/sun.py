@@ -41,9 +41,11 @@ class CloudConfig:
 
 @dataclass(frozen=True)
 class SunConfig:
-    model: str = param("sunsky", choices=("sunsky", "directional"),
-                       doc="'sunsky': Mitsuba's Hosek-Wilkie sun and sky; 'directional': a cheap "
-                           "delta sun plus a constant sky, for tests")
+    model: str = param("sunsky", choices=("sunsky", "sunsky-fast", "directional"),
+                       doc="'sunsky': Mitsuba's Hosek-Wilkie sun and sky; 'sunsky-fast': a delta sun and a "
+                           "constant sky whose colours and irradiances are integrated from that sunsky (same "
+                           "horizontal irradiance from each; no sky gradient, no penumbra; RGB camera only); "
+                           "'directional': a cheap delta sun plus a constant sky of the given values, for tests")
     elevation_deg: float = param(45.0, gt=0.0, le=90.0, doc="sun elevation above the horizon [deg]")
     azimuth_deg: float = param(180.0, ge=-360.0, le=360.0, doc="sun compass bearing [deg], 0 = North, 90 = East")
     time_utc: str = param("", doc="ISO date-time in UTC (e.g. '2026-06-21T12:00:00'); when set, "

@@ -127,3 +127,17 @@ def test_scalar_fallback_variant_agrees_with_default():
     (a, ta), (b, tb) = out["scalar_rgb"], out["auto"]
     assert abs(a.mean() - b.mean()) < 0.02 * b.mean()
     assert ta.corners_px == tb.corners_px and ta.shadow_fraction == tb.shadow_fraction == 0.0
+
+
+def test_sunsky_fast_matches_sunsky_irradiance():
+    """The fast sky (delta sun + constant sky integrated from sunsky) lights a lit,
+    horizontal surface as the full sunsky does, within 2% per channel."""
+    means = {}
+    for model in ("sunsky", "sunsky-fast"):
+        sc = ScenarioConfig(sun=SunConfig(model=model, elevation_deg=40.0, azimuth_deg=200.0),
+                            approach=ApproachConfig(kind="hover", start_offset=(0.0, 0.0, 3.0)))
+        r = SceneRenderer(sc, CameraConfig(width_px=64, height_px=48), RenderConfig(spp=64))
+        st = world_states(sc, np.array([0.0]))[0]
+        img = r.render(st, seed=0)
+        means[model] = img[:8, :].reshape(-1, 3).mean(axis=0)  # lit ground at the image's top
+    np.testing.assert_allclose(means["sunsky-fast"], means["sunsky"], rtol=0.02)
