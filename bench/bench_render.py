@@ -64,12 +64,12 @@ def main():
     cases = []
     for variant in args.variant or ("llvm", "scalar"):
         for (w, h) in ((320, 240), (640, 480)):
-            for model in ("sunsky", "directional"):
+            for model in ("sunsky", "sunsky-fast", "directional"):
                 for spp in (4, 16):
                     if args.quick and (variant == "scalar" or w == 640):
                         continue
-                    if variant == "scalar" and (w == 640 or spp == 16):
-                        continue  # minutes per frame: scalar is the fallback, measured at 320x240/4 spp only
+                    if variant == "scalar" and spp == 16:
+                        continue  # scalar is the slow fallback: measured at 4 spp only
                     cases.append((variant, w, h, model, spp))
     print(f"machine: {platform.processor() or platform.machine()}, {__import__('os').cpu_count()} cores, "
           f"Dr.Jit threads 1, frames per case {args.frames}")
