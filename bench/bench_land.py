@@ -17,7 +17,6 @@ import dataclasses
 import tempfile
 
 from alight.eval.land import load_scenario, run_landing
-from alight.render.scene import RenderConfig
 
 
 def main():
@@ -30,10 +29,12 @@ def main():
 
     base = load_scenario("default")
     sky = base.scenario.sun.model
-    runs = [(f"rendered 320x240 {sky} {s} spp", dataclasses.replace(base, render=RenderConfig(spp=s)))
+    md = base.render.max_depth
+    runs = [(f"rendered 320x240 {sky} {s} spp, max_depth {md}", replace_path(base, "render.spp", s))
             for s in (args.spp or [2])]
+    runs.append((f"  same, max_depth 3 (one bounce)", replace_path(base, "render.max_depth", 3)))
     full = replace_path(base, "scenario.sun.model", "sunsky")
-    runs.append(("rendered 320x240 sunsky (full) 2 spp", full))
+    runs.append((f"rendered 320x240 sunsky (full) 2 spp, max_depth {md}", full))
     runs.append(("geometric (same flight)", dataclasses.replace(base, camera_mode="geometric")))
     for name, cfg in runs:
         with tempfile.TemporaryDirectory() as tmp:
