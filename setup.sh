@@ -24,4 +24,4 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install -q --upgrade pip >/dev/null 2>&1 || true
 .venv/bin/python -m pip install -q -e '.[dev]'
-.venv/bin/alight doctor | head -1 >&2
+.venv/bin/alight doctor >&2 || echo "setup: alight doctor failed (see above)" >&2
