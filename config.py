@@ -23,7 +23,7 @@ try:  # Python >= 3.11
 except ModuleNotFoundError:  # pragma: no cover
     import tomli as tomllib  # type: ignore[no-redef]
 
-__all__ = ["ConfigError", "param", "from_dict", "to_dict", "load_toml", "loads_toml", "dumps_toml", "replace_path", "get_path"]
+__all__ = ["ConfigError", "param", "check_fields", "from_dict", "to_dict", "load_toml", "loads_toml", "dumps_toml", "replace_path", "get_path"]
 
 
 class ConfigError(ValueError):
@@ -78,6 +78,13 @@ def _check_range(key: str, value, meta) -> None:
             raise ConfigError(key, f"{v!r} is out of range (allowed: {_range_text(meta)})")
     if meta.get("min_len") is not None and isinstance(value, tuple) and len(value) < meta["min_len"]:
         raise ConfigError(key, f"needs at least {meta['min_len']} entries, got {len(value)}")
+
+
+def check_fields(obj) -> None:
+    """Range/choice-check every field of a config dataclass instance (for ``__post_init__``,
+    so that constructing a config in code is checked like loading it from TOML)."""
+    for f in dataclasses.fields(obj):
+        _check_range(f.name, getattr(obj, f.name), f.metadata)
 
 
 def _type_name(tp) -> str:

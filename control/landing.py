@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..config import _check_range, param
+from ..config import check_fields, param
 from ..scenes.plant import AttitudeCommand
 from .pid import PositionController, PositionControllerConfig, TargetState
 from .planner import LandingFrame, Plan, PlannerConfig, PlanRequest, PlanSample, horizon_for, plan_sample
@@ -60,8 +60,7 @@ class LandingConfig:
                                        doc="[m/s] descent relative to the deck after the plan ends")
 
     def __post_init__(self):
-        for f in self.__dataclass_fields__.values():
-            _check_range(f.name, getattr(self, f.name), f.metadata)
+        check_fields(self)
 
 
 @dataclass(frozen=True, eq=False)

@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from ..config import _check_range, param
+from ..config import check_fields, param
 
 __all__ = ["MODES", "MissionConfig", "MissionInput", "MissionState", "Transition", "mission_step", "Mission"]
 
@@ -60,8 +60,7 @@ class MissionConfig:
     altitude_tol_m: float = param(0.3, gt=0.0, doc="[m] recovery altitude counts as reached within this")
 
     def __post_init__(self):
-        for f in self.__dataclass_fields__.values():
-            _check_range(f.name, getattr(self, f.name), f.metadata)
+        check_fields(self)
 
 
 @dataclass(frozen=True)

@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..config import _check_range, param
+from ..config import check_fields, param
 from ..scenes.plant import AttitudeCommand
 
 __all__ = [
@@ -62,10 +62,6 @@ __all__ = [
     "attitude_from_acceleration",
 ]
 
-
-def _validate(obj) -> None:
-    for f in obj.__dataclass_fields__.values():
-        _check_range(f.name, getattr(obj, f.name), f.metadata)
 
 
 @dataclass(frozen=True)
@@ -84,7 +80,7 @@ class PIDGains:
     out_max: float | None = param(None, doc="upper output limit; None: none")
 
     def __post_init__(self):
-        _validate(self)
+        check_fields(self)
         if self.out_min is not None and self.out_max is not None and self.out_min >= self.out_max:
             raise ValueError(f"out_min ({self.out_min}) must be below out_max ({self.out_max})")
 
@@ -243,7 +239,7 @@ class PositionControllerConfig:
     thrust_max: float = param(20.0, gt=0.0, doc="[m/s^2] most thrust commanded (the plant's limit)")
 
     def __post_init__(self):
-        _validate(self)
+        check_fields(self)
 
 
 def attitude_from_acceleration(a_W, yaw: float, v_W=(0.0, 0.0, 0.0),

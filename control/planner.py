@@ -87,7 +87,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..config import _check_range, param
+from ..config import check_fields, param
 
 __all__ = [
     "NX",
@@ -163,8 +163,7 @@ class PlannerConfig:
     t_min: float = param(2.0, gt=0.0, doc="[s] shortest horizon from horizon_for")
 
     def __post_init__(self):
-        for f in self.__dataclass_fields__.values():
-            _check_range(f.name, getattr(self, f.name), f.metadata)
+        check_fields(self)
         if self.a_z_min >= self.a_z_max:
             raise ValueError(f"a_z_min ({self.a_z_min}) must be below a_z_max ({self.a_z_max})")
 

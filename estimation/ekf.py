@@ -69,7 +69,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import _check_range, param
+from ..config import check_fields, param
 
 __all__ = [
     "N_X",
@@ -161,8 +161,7 @@ class EKFConfig:
                              "cannot be imported")
 
     def __post_init__(self):
-        for f in self.__dataclass_fields__.values():
-            _check_range(f.name, getattr(self, f.name), f.metadata)
+        check_fields(self)
 
     @property
     def q(self) -> tuple[float, float, float]:

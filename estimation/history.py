@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import param, _check_range
+from ..config import check_fields, param
 from ..frames import is_rotation, slerp_R, wrap_angle
 from .chain import GimbalAngles, _finite_array, _finite_float, body_planar_yaw
 
@@ -40,8 +40,7 @@ class PoseHistoryConfig:
                                    "1 ms bounds the error by 1 cm at 10 m/s")
 
     def __post_init__(self):
-        for f in self.__dataclass_fields__.values():
-            _check_range(f.name, getattr(self, f.name), f.metadata)
+        check_fields(self)
 
 
 @dataclass(frozen=True, eq=False)

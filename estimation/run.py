@@ -87,7 +87,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import config as _config
-from ..config import _check_range, param
+from ..config import check_fields, param
 from ..frames import R_to_rpy, rot_x, rot_y, rot_z, wrap_angle
 from ..scenes.quadrotor import R_GC, R_GC_DOWN, CameraMountConfig
 from .chain import GimbalAngles, GimbalMount, tag_position_W
@@ -120,8 +120,7 @@ class MeasurementNoiseConfig:
                                      "calibration): 5 mm")
 
     def __post_init__(self):
-        for f in self.__dataclass_fields__.values():
-            _check_range(f.name, getattr(self, f.name), f.metadata)
+        check_fields(self)
 
 
 @dataclass(frozen=True)
@@ -138,8 +137,7 @@ class EstimateConfig:
                                              "least this fast (heading is unobservable at rest)")
 
     def __post_init__(self):
-        for f in self.__dataclass_fields__.values():
-            _check_range(f.name, getattr(self, f.name), f.metadata)
+        check_fields(self)
 
 
 class ScoresNotFoundError(FileNotFoundError):

@@ -66,7 +66,7 @@ from typing import Protocol
 import numpy as np
 
 from .. import frames
-from ..config import _check_range, param
+from ..config import check_fields, param
 from . import quadrotor as _quad
 from .motion import PlatformState
 
@@ -90,10 +90,6 @@ __all__ = [
     "detect_touchdown",
 ]
 
-
-def _validate(obj) -> None:
-    for f in obj.__dataclass_fields__.values():
-        _check_range(f.name, getattr(obj, f.name), f.metadata)
 
 
 # --------------------------------------------------------------------------- config
@@ -124,7 +120,7 @@ class PlantConfig:
     drag_z: float = param(0.2, ge=0.0, le=10.0, doc="[1/s] linear drag on the vertical air speed (0.2, as drag_xy)")
 
     def __post_init__(self):
-        _validate(self)
+        check_fields(self)
         if self.thrust_min >= self.thrust_max:
             raise ValueError(f"thrust_min ({self.thrust_min}) must be below thrust_max ({self.thrust_max})")
 
@@ -139,7 +135,7 @@ class WindConfig:
     gust_tau: float = param(2.0, gt=0.0, le=600.0, doc="[s] gust correlation time (chosen)")
 
     def __post_init__(self):
-        _validate(self)
+        check_fields(self)
 
 
 @dataclass(frozen=True)
@@ -150,7 +146,7 @@ class GimbalConfig:
     pitch_limit_deg: float = param(30.0, ge=0.0, le=180.0, doc="[deg] |joint pitch| limit (chosen: +-30 deg)")
 
     def __post_init__(self):
-        _validate(self)
+        check_fields(self)
 
 
 @dataclass(frozen=True)
@@ -172,7 +168,7 @@ class TouchdownConfig:
                                    "half-width of a skid footprint hanging over)")
 
     def __post_init__(self):
-        _validate(self)
+        check_fields(self)
 
 
 # --------------------------------------------------------------------------- state / command
