@@ -32,7 +32,7 @@ def main():
     md = base.render.max_depth
     runs = [(f"rendered 320x240 {sky} {s} spp, max_depth {md}", replace_path(base, "render.spp", s))
             for s in (args.spp or [2])]
-    runs.append((f"  same, max_depth 3 (one bounce)", replace_path(base, "render.max_depth", 3)))
+    runs.append(("  same, max_depth 3 (one bounce)", replace_path(base, "render.max_depth", 3)))
     full = replace_path(base, "scenario.sun.model", "sunsky")
     runs.append((f"rendered 320x240 sunsky (full) 2 spp, max_depth {md}", full))
     runs.append(("geometric (same flight)", dataclasses.replace(base, camera_mode="geometric")))

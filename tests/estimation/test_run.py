@@ -177,7 +177,7 @@ def test_dataset_folder_works_and_latency_semantics(scored, tmp_path):
     does not (it only holds the previous frames)."""
     ds, _ = scored
     m0 = run_estimate(ds, "gray", tmp_path / "a", EstimateConfig(latency_s=0.0), progress=False)
-    m1 = run_estimate(ds, "gray", tmp_path / "b", EstimateConfig(latency_s=0.03), progress=False)
+    run_estimate(ds, "gray", tmp_path / "b", EstimateConfig(latency_s=0.03), progress=False)
     assert m0["dataset"] == str(ds) and m0["overall"]["position_rmse_m"] < 0.05
 
     def rows(d):

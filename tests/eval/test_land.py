@@ -1,13 +1,11 @@
 """Closed-loop landings: geometric camera at 5 m/s, and a short rendered run."""
 
 import json
-import os
 import signal
 import subprocess
 import sys
 import time
 
-import numpy as np
 import pytest
 
 from alight.config import from_dict
