@@ -79,7 +79,6 @@ import csv
 import io
 import json
 import math
-import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -464,18 +463,6 @@ def _metrics(rows: list[dict], resets: int, t0: float | None = None) -> dict:
 # --------------------------------------------------------------------------- outputs
 
 
-def _atomic_bytes(path: Path, data: bytes) -> None:
-    from ..render.imageio import _atomic_target
-
-    tmp = _atomic_target(path, ".tmp")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
 def _fmt(x, spec=".4f") -> str:
     return "" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
 
@@ -519,7 +506,9 @@ def _track_csv(track) -> str:
 def _save_fig(fig, path: Path) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
-    _atomic_bytes(path, buf.getvalue())
+    from ..render.imageio import atomic_write_bytes
+
+    atomic_write_bytes(path, buf.getvalue())
 
 
 def _plots(seqs: list[dict], plot_dir: Path, max_panels: int = 16) -> list[Path]:

@@ -6,6 +6,7 @@ killed run never leaves a half-written image under the final name.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 from pathlib import Path
@@ -25,6 +26,20 @@ def _atomic_target(path: Path, suffix: str):
     return Path(tmp)
 
 
+@contextlib.contextmanager
+def atomic_path(path, suffix: str = ".tmp"):
+    """Yield a temporary path beside ``path``; on success rename it to ``path``, on any
+    error remove it (the final name never holds a half-written file)."""
+    path = Path(path)
+    tmp = _atomic_target(path, suffix)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
 def write_exr(path, rgb: np.ndarray) -> None:
     """Write a linear float image (H, W, 3) as a 32-bit float, ZIP-compressed RGB EXR."""
     import OpenEXR
@@ -32,14 +47,8 @@ def write_exr(path, rgb: np.ndarray) -> None:
     rgb = np.ascontiguousarray(rgb, dtype=np.float32)
     if rgb.ndim != 3 or rgb.shape[2] != 3:
         raise ValueError(f"write_exr: expected (H, W, 3), got {rgb.shape}")
-    path = Path(path)
-    tmp = _atomic_target(path, ".exr")
-    try:
+    with atomic_path(path, ".exr") as tmp:
         OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}, {"RGB": rgb}).write(str(tmp))
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def read_exr(path) -> np.ndarray:
@@ -71,16 +80,10 @@ def write_png(path, img: np.ndarray) -> None:
     img = np.asarray(img)
     if img.dtype not in (np.uint8, np.uint16):
         raise ValueError(f"write_png: expected uint8 or uint16, got {img.dtype}")
-    path = Path(path)
-    tmp = _atomic_target(path, ".png")
-    try:
+    with atomic_path(path, ".png") as tmp:
         out = img[..., ::-1] if img.ndim == 3 else img  # OpenCV writes BGR
         if not cv2.imwrite(str(tmp), np.ascontiguousarray(out)):
             raise OSError(f"cv2.imwrite failed for {path}")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def read_png(path) -> np.ndarray:
@@ -99,11 +102,10 @@ def read_png(path) -> np.ndarray:
 
 
 def atomic_write_text(path, text: str) -> None:
-    path = Path(path)
-    tmp = _atomic_target(path, ".tmp")
-    try:
+    with atomic_path(path) as tmp:
         tmp.write_text(text)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+
+
+def atomic_write_bytes(path, data: bytes) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
