@@ -47,6 +47,16 @@ def make_backend(name: str, settings=None, **overrides):
 # shared helpers (private to the backends)
 
 
+def _resolve_settings(settings, cls, overrides: dict):
+    """A backend's settings: ``cls()`` by default, type-checked, with field ``overrides``."""
+    import dataclasses
+
+    settings = cls() if settings is None else settings
+    if not isinstance(settings, cls):
+        raise ValueError(f"settings must be an {cls.__name__}, got {type(settings).__name__}")
+    return dataclasses.replace(settings, **overrides) if overrides else settings
+
+
 def _check_families(fams, allowed, why: str) -> None:
     """Validate a settings' ``families`` tuple against ``allowed`` (ValueError naming the field)."""
     if isinstance(fams, str) or not isinstance(fams, tuple) or not fams:

@@ -45,7 +45,6 @@ tests/detector/test_backends.py).
 from __future__ import annotations
 
 import ctypes
-import dataclasses
 import math
 import os
 import threading
@@ -56,7 +55,7 @@ from pathlib import Path
 import numpy as np
 
 from alight.config import param
-from alight.detector.backends import _as_gray_u8, _check_families, _check_K, _check_tag_sizes, _pose_T_CF, _size_for
+from alight.detector.backends import _as_gray_u8, _check_families, _resolve_settings, _check_K, _check_tag_sizes, _pose_T_CF, _size_for
 from alight.detector.types import Detection, TagSizes
 
 __all__ = [
@@ -416,12 +415,7 @@ class AprilTag3Backend:
     """
 
     def __init__(self, settings: AprilTag3Settings | None = None, **overrides) -> None:
-        settings = AprilTag3Settings() if settings is None else settings
-        if not isinstance(settings, AprilTag3Settings):
-            raise ValueError(f"settings must be an AprilTag3Settings, got {type(settings).__name__}")
-        if overrides:
-            settings = dataclasses.replace(settings, **overrides)
-        self.settings = settings
+        self.settings = settings = _resolve_settings(settings, AprilTag3Settings, overrides)
         self._gates = {f: settings.resolved(f)[1:] for f in settings.families}
         self._fam_bits = tuple((f, settings.resolved(f)[0]) for f in settings.families)
         self._c_detector()  # build the decode tables now, not on the first frame

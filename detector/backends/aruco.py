@@ -30,7 +30,6 @@ margin threshold scaled to this margin (see ``_DEFAULT_GATES``).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -38,7 +37,7 @@ from typing import Literal
 import numpy as np
 
 from alight.config import param
-from alight.detector.backends import _as_gray_u8, _check_families, _check_K, _check_tag_sizes, _pose_T_CF, _size_for
+from alight.detector.backends import _as_gray_u8, _check_families, _resolve_settings, _check_K, _check_tag_sizes, _pose_T_CF, _size_for
 from alight.detector.types import Detection, TagSizes
 
 __all__ = ["ARUCO_FAMILIES", "ArucoSettings", "ArucoBackend", "MIN_IMAGE_SIDE_PX"]
@@ -105,12 +104,7 @@ class ArucoBackend:
     def __init__(self, settings: ArucoSettings | None = None, **overrides) -> None:
         import cv2
 
-        settings = ArucoSettings() if settings is None else settings
-        if not isinstance(settings, ArucoSettings):
-            raise ValueError(f"settings must be an ArucoSettings, got {type(settings).__name__}")
-        if overrides:
-            settings = dataclasses.replace(settings, **overrides)
-        self.settings = settings
+        self.settings = settings = _resolve_settings(settings, ArucoSettings, overrides)
         params = cv2.aruco.DetectorParameters()
         params.cornerRefinementMethod = (cv2.aruco.CORNER_REFINE_APRILTAG if settings.corner_refinement == "apriltag"
                                          else cv2.aruco.CORNER_REFINE_SUBPIX)
