@@ -120,6 +120,7 @@ class SceneRenderer:
         self.design = pad_design(scenario.tag)
         self.pad_side = tags.pad_side(self.design)
         self._metering: Metering | None = None
+        self._emitter_spec: dict | None = None  # see _emitters
         self._build()
 
     def _activate(self) -> None:
@@ -233,6 +234,15 @@ class SceneRenderer:
             self._sun_value0 = type(v)(v)
 
     def _emitters(self) -> dict:
+        """The emitter dicts of this scenario (plain data), built once: the scene and the
+        metering scenes reuse them (``sunsky-fast`` integrates sunsky to build them)."""
+        import copy
+
+        if self._emitter_spec is None:
+            self._emitter_spec = self._build_emitters()
+        return copy.deepcopy(self._emitter_spec)
+
+    def _build_emitters(self) -> dict:
         from ..scenes.sun import direction_to_sun_W, sun_angles_deg
 
         s = self.scenario.sun
