@@ -106,13 +106,15 @@ def score_frame(rec: FrameRecord, fd, match_px: float) -> dict:
     }
 
 
-def score_variant(dataset_dir, variant: str, cfg: ScoreConfig, progress=None) -> list[dict]:
-    """Per-frame records of one variant over a dataset (a detector per sequence)."""
+def score_variant(dataset_dir, variant: str, cfg: ScoreConfig, progress=None, meta: dict | None = None,
+                  recs: list[FrameRecord] | None = None) -> list[dict]:
+    """Per-frame records of one variant over a dataset (a detector per sequence).
+    ``meta``/``recs``: the dataset's already-read dataset.json and frames (read here if None)."""
     import cv2
 
     cv2.setNumThreads(1)  # latency is measured single-threaded
-    meta = read_dataset_meta(dataset_dir)
-    recs = read_frames(dataset_dir)
+    meta = read_dataset_meta(dataset_dir) if meta is None else meta
+    recs = read_frames(dataset_dir) if recs is None else recs
     K = np.asarray(meta["camera"]["K"], dtype=float)
     v = parse_variant(variant)
     alpha = _alpha_of(meta, cfg.detector)
@@ -280,7 +282,8 @@ def score(dataset_dir, variants: list[str], out_dir, cfg: ScoreConfig = ScoreCon
     for v in variants:
         parse_variant(v)  # every name checked before any work
     meta = read_dataset_meta(dataset_dir)
-    n = len(read_frames(dataset_dir))
+    recs = read_frames(dataset_dir)  # read once for every variant
+    n = len(recs)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     settings = {"dataset": str(Path(dataset_dir).resolve()), "dataset_config": meta["config"], "score_config": _config.to_dict(cfg)}
@@ -299,7 +302,7 @@ def score(dataset_dir, variants: list[str], out_dir, cfg: ScoreConfig = ScoreCon
                 bar.update(n)
         if frames is None:
             bar.set_description(f"score {name}")
-            frames = score_variant(dataset_dir, v, cfg, progress=bar)
+            frames = score_variant(dataset_dir, v, cfg, progress=bar, meta=meta, recs=recs)
             atomic_write_text(path, "".join(json.dumps(f, separators=(",", ":")) + "\n" for f in frames))
             atomic_write_text(stamp, json.dumps(settings, sort_keys=True))
         summary["variants"][name] = summarize_variant(frames, meta.get("sequences"))
