@@ -169,28 +169,28 @@ class _GeometricCamera:
 
 
 class _RenderedCamera:
-    """Mitsuba render + camera model + detector variant."""
+    """Mitsuba render + the datasets' camera model (``render.dataset.SequenceCamera``:
+    exposure, sensor, lens as configured in ``camera``) + detector variant."""
 
-    def __init__(self, cfg: LandConfig, design: _tags.PadDesign):
+    def __init__(self, cfg: LandConfig, design: _tags.PadDesign, rng: np.random.Generator):
         from ..detector.pipeline import TagDetector
+        from ..render.dataset import SequenceCamera
         from ..render.scene import SceneRenderer
-        from ..render.sensor import IdealSensor
 
         threads = None if cfg.render_threads == 0 else cfg.render_threads
         self.renderer = SceneRenderer(cfg.scenario, cfg.camera, cfg.render, threads=threads)
-        self.exposure = self.renderer.metering_exposure()
-        self.sensor = IdealSensor()
+        self.camera = SequenceCamera(self.renderer, cfg.rates.camera_hz)
+        self.rng = rng
         self.detector = TagDetector(cfg.variant, cfg.detector, self.renderer.K, design)
         self.render_s: list[float] = []
         self.last_png: np.ndarray | None = None
 
     def detect(self, st: WorldState, seed: int):
         t0 = time.perf_counter()
-        lin = self.renderer.render(st, seed)
-        png = self.sensor.deliver(lin, self.exposure)
+        lin, d = self.camera.capture(st, seed, self.rng)
         self.render_s.append(time.perf_counter() - t0)
-        self.last_png = png
-        return self.detector.process(srgb8=png, linear=lin)
+        self.last_png = d.srgb8
+        return self.detector.process(srgb8=d.srgb8, linear=lin)
 
 
 # ------------------------------------------------------------------ the run
@@ -212,7 +212,8 @@ def run_landing(cfg: LandConfig, out_dir, video: bool = False, progress: bool = 
     deck_h = sc.platform.deck_height
     tag_z = deck_h + TAG_LIFT
 
-    camera = _GeometricCamera(cfg, design, rng_cam) if cfg.camera_mode == "geometric" else _RenderedCamera(cfg, design)
+    camera = (_GeometricCamera(cfg, design, rng_cam) if cfg.camera_mode == "geometric"
+              else _RenderedCamera(cfg, design, rng_cam))
     mount = GimbalMount(R_GC=R_GC(sc.camera_mount), p_GC=np.zeros(3), p_BPG=np.asarray(sc.camera_mount.p_BG))
     ekf = TargetEKF(cfg.ekf)
     planner = Planner(cfg.planner)
