@@ -398,7 +398,7 @@ def render_frames(out_dir: str, cfg_toml: str, seq_index: int, ks: list[int], em
         _worker_cache.clear()
         r = SceneRenderer(seq.config.scenario, seq.config.camera, seq.config.render, threads=threads)
         camera = SequenceCamera(r, seq.config.rate_hz)
-        _worker_cache.update(key=key, renderer=r, camera=camera, exposure=camera.metering.exposure,
+        _worker_cache.update(key=key, renderer=r, camera=camera,
                              states=world_states(seq.config.scenario, seq.times()), known={})
     r, camera, states = _worker_cache["renderer"], _worker_cache["camera"], _worker_cache["states"]
     known: dict[int, SensorState] = _worker_cache["known"]  # sequence index k -> exposure state of frame k
