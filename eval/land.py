@@ -216,6 +216,7 @@ def run_landing(cfg: LandConfig, out_dir, video: bool = False, progress: bool = 
               else _RenderedCamera(cfg, design, rng_cam))
     mount = GimbalMount(R_GC=R_GC(sc.camera_mount), p_GC=np.zeros(3), p_BPG=np.asarray(sc.camera_mount.p_BG))
     ekf = TargetEKF(cfg.ekf)
+    _warm_up_ekf(cfg.ekf)
     planner = Planner(cfg.planner)
     mission = Mission(cfg.mission)
     tracker = PositionController(cfg.tracking)
@@ -373,6 +374,17 @@ def run_landing(cfg: LandConfig, out_dir, video: bool = False, progress: bool = 
     if interrupted:
         raise KeyboardInterrupt
     return metrics
+
+
+def _warm_up_ekf(ekf_cfg: EKFConfig) -> None:
+    """Run a throwaway filter through initialisation, prediction and an update, so the
+    numba kernels compile (about 16 s on a machine's first run, a cache load after) at
+    start-up rather than inside the timed loop."""
+    w = TargetEKF(ekf_cfg)
+    for k in range(3):
+        w.update(0.05 * k, np.array([0.1 * k, 0.0, 0.5]))
+    w.predict_to(0.2)
+    w.estimate()
 
 
 def _row(t, mode, q, ps, est, err, tag_z) -> dict:
