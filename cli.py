@@ -49,7 +49,8 @@ def cmd_dataset(args) -> int:
     if args.camera:
         cfg = ds.apply_camera_option(cfg, args.camera)
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
-    summary = ds.generate(cfg, args.out, workers=workers, overwrite=args.overwrite, progress=not args.quiet)
+    summary = ds.generate(cfg, args.out, workers=workers, overwrite=args.overwrite, progress=not args.quiet,
+                          scheduler=args.scheduler, scheduler_file=args.scheduler_file)
     print(ds.format_summary(summary))
     return 0
 
@@ -268,7 +269,13 @@ def _add_dataset(sub) -> None:
     _add_out_and_quiet(d, "output folder")
     d.add_argument("--camera", help="camera model: 'rgb' (default), 'spectral' (Nikon D5100 curves) or "
                                     "'spectral:<name>' (nikon-d5100, sigma-sd-merrill, narrowband)")
-    d.add_argument("--workers", type=int, default=None, help="render processes (default: CPU cores); output is identical for any N")
+    d.add_argument("--workers", type=int, default=None, help="render processes (default: CPU cores; 1: in this process); "
+                                                           "output is identical for any N")
+    g = d.add_mutually_exclusive_group()
+    g.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="render on the workers of this running dask scheduler (they must see --out at the same path); "
+                        "--workers then only sizes the tasks")
+    g.add_argument("--scheduler-file", metavar="FILE", help="as --scheduler, from `dask scheduler --scheduler-file FILE`")
     d.add_argument("--overwrite", action="store_true", help="replace a dataset of a different config in --out")
     d.add_argument("--list-presets", action="store_true", help="list the built-in presets and exit")
     d.add_argument("--json", action="store_true", help="with 'info': print the summary as JSON")

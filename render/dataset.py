@@ -20,9 +20,12 @@ exactly that.
 Determinism: every frame is rendered with ONE Dr.Jit thread (with more, parallel
 accumulation order changes results by ~1e-7) and a Mitsuba seed derived from
 (run seed, frame index), the sensor noise comes from ``frame_rng(seed, frame)``, and
-work is spread over ``workers`` processes, so the same config and seed give
-byte-identical files whatever the worker count, and a resumed run ends byte-identical
-to an uninterrupted one.
+work is spread as tasks of a few frames over the executor's workers
+(``runtime.executor``: local processes or a dask scheduler's workers; each task writes
+its images itself and returns its records, which this process appends), so the same
+config and seed give byte-identical files whatever the worker count or machine, and a
+resumed run ends byte-identical to an uninterrupted one. A frame whose EXR survived a
+killed run is delivered from it rather than rendered again.
 
 Auto-exposure makes a frame depend on the frames before it (its exposure is the
 previous frame's metering, ``render.sensor.ae_update``): such a sequence is never split
@@ -42,12 +45,13 @@ import platform as _platform
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from .. import config as _config
 from ..config import ConfigError, configclass, param
+from ..runtime.executor import ExecutorConfig, Task, TaskOutcome, run_tasks, worker_cache
 from ..scenes import tags as _tags
 from ..scenes.scenario import ScenarioConfig, WorldState, pad_design, world_states
 from ..scenes.sun import cloud_active, sun_cloud_factor
@@ -384,32 +388,29 @@ def _state_of(d: dict | None) -> SensorState | None:
 
 
 # ---------------------------------------------------------------- rendering work
-_worker_cache: dict = {}  # per worker process: the renderer of the sequence it last rendered
+# This module's part of the worker process's cache (runtime.executor.worker_cache): the
+# renderer of the sequence the worker last rendered, its world states and the exposure
+# states it knows. One object for the process's life, so clearing it (tests do) is seen.
+_worker_cache: dict = worker_cache().setdefault("alight.render.dataset", {})
 
 
-def render_frames(out_dir: str, cfg_toml: str, seq_index: int, ks: list[int], emit: Callable[[str], None] | None = None,
-                  threads: int = 1, sensor_states: dict | None = None) -> list[str]:
-    """Render frames ``ks`` of sequence ``seq_index``; write their images; return record lines.
+def render_frames(out_dir: str, cfg_toml: str, seq_index: int, ks: list[int], threads: int = 1,
+                  sensor_states: dict | None = None) -> list[str]:
+    """Render frames ``ks`` of sequence ``seq_index``; write their images (atomically);
+    return their record lines, in the order of ``ks``.
 
-    Runs in worker processes (and in-process for one worker). ``emit`` is called with
-    each record line as soon as its images are on disk. ``sensor_states``: frame index in
-    the sequence -> the exposure state ({exposure_time_s, gain}) it starts with, known from
-    the manifest on resume (auto-exposure only; module doc).
+    A dataset's task (runs in executor workers, or in-process for one worker). A frame
+    whose EXR is already on disk (a run killed after writing its images but before its
+    record) is not rendered again: its delivered images and record are made from that
+    EXR, the same bytes. ``sensor_states``: frame index in the sequence -> the exposure
+    state ({exposure_time_s, gain}) it starts with, known from the manifest on resume
+    (auto-exposure only; module doc).
     """
     from .imageio import read_exr, write_exr, write_png
-    from .scene import SceneRenderer
 
     cfg = _config.loads_toml(DatasetConfig, cfg_toml)
     seq = expand(cfg)[seq_index]
-    key = (cfg_toml, seq_index)
-    if _worker_cache.get("key") != key:
-        _worker_cache.clear()
-        r = SceneRenderer(seq.config.scenario, seq.config.camera, seq.config.render, threads=threads)
-        camera = SequenceCamera(r, seq.config.rate_hz)
-        _worker_cache.update(key=key, renderer=r, camera=camera,
-                             states=world_states(seq.config.scenario, seq.times()), known={})
-    r, camera, states = _worker_cache["renderer"], _worker_cache["camera"], _worker_cache["states"]
-    known: dict[int, SensorState] = _worker_cache["known"]  # sequence index k -> exposure state of frame k
+    r, camera, states, known = _sequence_renderer(cfg_toml, seq, threads)
     for k, d in (sensor_states or {}).items():
         known.setdefault(int(k), _state_of(d))
     out = Path(out_dir)
@@ -434,20 +435,40 @@ def render_frames(out_dir: str, cfg_toml: str, seq_index: int, ks: list[int], em
         i = seq.first_frame + k
         seed = mitsuba_seed(cfg.seed, i)
         state = state_before(k)
-        img = camera.linear(states[k], seed, state)
+        exr = out / f"exr/{i:06d}.exr"
+        on_disk = exr.is_file()
+        if on_disk:
+            img = read_exr(exr)
+            r.set_state(states[k])  # the ground truth's ray tests need the frame's poses
+        else:
+            img = camera.linear(states[k], seed, state)
         d = camera.deliver(img, state, frame_rng(cfg.seed, i))
         if d.next_state is not None:
             known[k + 1] = d.next_state
         rec = frame_record(r, seq, k, states[k], seed, d.exposure, sensor=d.sensor, png16=d.png16 is not None)
-        write_exr(out / rec.exr, img)
+        if not on_disk:
+            write_exr(out / rec.exr, img)
         if d.png16 is not None:
             write_png(out / rec.png16, d.png16)
         write_png(out / rec.png, d.srgb8)
-        line = rec.to_json()
-        lines.append(line)
-        if emit is not None:
-            emit(line)
+        lines.append(rec.to_json())
     return lines
+
+
+def _sequence_renderer(cfg_toml: str, seq: Sequence, threads: int):
+    """``(renderer, camera, world states, known exposure states)`` of ``seq``, kept in the
+    worker's cache while the worker renders the same sequence (one scene build and kernel
+    compile per sequence and worker, not per task)."""
+    from .scene import SceneRenderer
+
+    key = (cfg_toml, seq.index, threads)
+    if _worker_cache.get("key") != key:
+        _worker_cache.clear()  # one renderer at a time: free the previous sequence's
+        r = SceneRenderer(seq.config.scenario, seq.config.camera, seq.config.render, threads=threads)
+        _worker_cache.update(key=key, renderer=r, camera=SequenceCamera(r, seq.config.rate_hz),
+                             states=world_states(seq.config.scenario, seq.times()), known={})
+    c = _worker_cache
+    return c["renderer"], c["camera"], c["states"], c["known"]
 
 
 def render_single(cfg: DatasetConfig, sequence: int, frame: int, spp: int | None = None, threads: int | None = None,
@@ -482,16 +503,6 @@ def render_single(cfg: DatasetConfig, sequence: int, frame: int, spp: int | None
     rec = frame_record(r, seq, frame, states[-1], mitsuba_seed(cfg.seed, seq.first_frame + frame), d.exposure,
                        sensor=d.sensor, png16=d.png16 is not None)
     return img, d, rec
-
-
-def _worker_init(q):
-    global _queue
-    _queue = q
-
-
-def _worker_task(out_dir, cfg_toml, seq_index, ks, sensor_states=None):
-    render_frames(out_dir, cfg_toml, seq_index, ks, emit=_queue.put, threads=1, sensor_states=sensor_states)
-    return len(ks)
 
 
 # ---------------------------------------------------------------- the dataset
@@ -599,16 +610,23 @@ def _clear_dataset_files(out: Path) -> None:
     (out / "frames.jsonl").unlink(missing_ok=True)
 
 
-def generate(cfg: DatasetConfig, out_dir, workers: int = 1, overwrite: bool = False, progress: bool = True) -> dict:
+def generate(cfg: DatasetConfig, out_dir, workers: int = 1, overwrite: bool = False, progress: bool = True,
+             scheduler: str | None = None, scheduler_file: str | None = None) -> dict:
     """Render the dataset ``cfg`` into ``out_dir``, resuming what is already there.
 
-    Returns a summary dict. Raises DatasetExistsError when ``out_dir`` holds a dataset
-    of a different config (unless ``overwrite``).
+    Work runs on the executor (``runtime.executor``): ``workers`` local processes (1:
+    in this process), or the workers of the dask scheduler at ``scheduler``
+    ("tcp://HOST:PORT") / in ``scheduler_file``, which must see ``out_dir`` at the same
+    path (a shared file system): each task writes its frames' images there itself.
+    With a scheduler ``workers`` only sizes the tasks. Returns a summary dict. Raises
+    DatasetExistsError when ``out_dir`` holds a dataset of a different config (unless
+    ``overwrite``), RuntimeError when a render task failed (after the others finished).
     """
     from tqdm import tqdm
 
     from ..runtime import atomic_write_text, remove_stale_temps
 
+    executor = ExecutorConfig(workers=max(1, workers), scheduler=scheduler, scheduler_file=scheduler_file)
     out = Path(out_dir)
     seqs = expand(cfg)
     n_total = sum(s.n_frames for s in seqs)
@@ -628,8 +646,11 @@ def generate(cfg: DatasetConfig, out_dir, workers: int = 1, overwrite: bool = Fa
     n_todo = sum(len(ks) for _, ks in todo)
     bar = tqdm(total=n_total, initial=n_total - n_todo, unit="frame", desc=f"dataset {cfg.name}",
                disable=not progress, file=sys.stderr, dynamic_ncols=True)
+    # Workers render with the variant this machine chose (and dataset.json records): a
+    # worker elsewhere that cannot fails its tasks rather than mixing renders.
+    task_toml = _config.dumps_toml(_config.replace_path(cfg, "render.variant", meta["variant"]))
     try:
-        interrupted = _render_todo(out, cfg_toml, seqs, todo, done, workers, bar)
+        interrupted = _render_todo(out, task_toml, seqs, todo, done, executor, bar)
     finally:
         bar.close()
     done = _valid_done_lines(out, n_total)
@@ -637,7 +658,7 @@ def generate(cfg: DatasetConfig, out_dir, workers: int = 1, overwrite: bool = Fa
         print(f"interrupted: {len(done)} of {n_total} frames are on disk; run the same command again to resume",
               file=sys.stderr)
         raise KeyboardInterrupt
-    if len(done) != n_total:  # pragma: no cover - a worker failed; its error was raised already
+    if len(done) != n_total:  # pragma: no cover - a task failed; its error was raised already
         raise RuntimeError(f"only {len(done)} of {n_total} frames were written")
     atomic_write_text(out / "frames.jsonl", "".join(done[i] + "\n" for i in sorted(done)))
     return summarize(out)
@@ -673,34 +694,70 @@ def _prepare_folder(out: Path, cfg: DatasetConfig, variant: str, overwrite: bool
         _clear_dataset_files(out)  # never reuse frames of an unknown run
 
 
-def _render_todo(out: Path, cfg_toml: str, seqs: list[Sequence], todo, done: dict[int, str], workers: int,
-                 bar) -> bool:
-    """Render the missing frames ``todo`` [(sequence, [k])], appending each record to
-    frames.jsonl as it finishes; True when Ctrl-C stopped it (the frames on disk stay)."""
+def _render_todo(out: Path, task_toml: str, seqs: list[Sequence], todo, done: dict[int, str],
+                 executor: ExecutorConfig, bar) -> bool:
+    """Render the missing frames ``todo`` [(sequence, [k])] as executor tasks, appending
+    each finished task's records to frames.jsonl; True when Ctrl-C stopped it (the
+    frames on disk stay). Raises RuntimeError when a task failed, after the others."""
+    from ..runtime import is_interrupt
+
     states = {s: _resume_states(seqs[s], ks, done) for s, ks in todo}
-    sequential = {s.index for s in seqs if _auto_exposure(s.config)}
+    batches = {}
+    for s, ks in _batches(seqs, todo, executor.workers):
+        args = (str(out), task_toml, s, ks, 1, states[s])
+        batches[_task_key(args)] = args
+    if not (executor.scheduler or executor.scheduler_file):
+        # No more local workers than tasks (one task: in this process, no cluster to start).
+        executor = dataclasses.replace(executor, workers=max(1, min(executor.workers, len(batches))))
+    failed: list[TaskOutcome] = []
     fd = os.open(out / "frames.jsonl", os.O_WRONLY | os.O_APPEND)
 
-    def on_line(line: str):
-        os.write(fd, (line + "\n").encode())  # one write() per record: never a torn line
-        bar.update(1)
+    def on_outcome(o: TaskOutcome):
+        if not o.ok:
+            failed.append(o)
+            return
+        for line in o.result:
+            os.write(fd, (line + "\n").encode())  # one write() per record: never a torn line
+        bar.update(len(o.result))
 
     try:
-        if todo and workers <= 1:
-            for s, ks in todo:
-                render_frames(str(out), cfg_toml, s, ks, emit=on_line, threads=1, sensor_states=states[s])
-        elif todo:
-            _run_pool(str(out), cfg_toml, todo, workers, on_line, states=states, sequential=sequential)
+        run_tasks([Task(k, render_frames, a) for k, a in batches.items()], executor, on_outcome)
     except BaseException as e:  # noqa: BLE001
         # Ctrl-C, also when Mitsuba re-raised it from inside a render as another exception.
-        from ..runtime import is_interrupt
-
         if not is_interrupt(e):
             raise
         return True
     finally:
         os.close(fd)
+    if failed:
+        _, _, s, ks, _, _ = batches[failed[0].key]
+        where = f" on {failed[0].worker}" if failed[0].worker else ""
+        raise RuntimeError(f"{len(failed)} of {len(batches)} render tasks failed; the first (sequence {s}, frames "
+                           f"{ks[0]}-{ks[-1]}){where}: {failed[0].error}\n{failed[0].traceback or ''}")
     return False
+
+
+def _batches(seqs: list[Sequence], todo, workers: int) -> list[tuple[int, list[int]]]:
+    """The tasks' (sequence, frames): whole sequences, split so every worker has work, at
+    most ~2 pieces per worker per sequence (each piece a worker takes after another
+    sequence's pays a scene build and kernel compile); an auto-exposure sequence is one
+    task, in order (its frames depend on the ones before). A frame's record reaches
+    frames.jsonl when its task ends; a killed run loses the records, not the EXRs, of
+    the tasks it was running (render_frames delivers such frames from their EXRs)."""
+    n_seq = len(todo)
+    pieces = max(1, -(-2 * workers // n_seq)) if n_seq < 2 * workers else 1
+    out = []
+    for s, ks in todo:
+        step = len(ks) if _auto_exposure(seqs[s].config) else -(-len(ks) // pieces)
+        out += [(s, ks[j:j + step]) for j in range(0, len(ks), step)]
+    return out
+
+
+def _task_key(args: tuple) -> str:
+    """A task's identity: the hash of everything it is given."""
+    import hashlib
+
+    return "frames-" + hashlib.sha256(json.dumps(args, sort_keys=True).encode()).hexdigest()[:24]
 
 
 def _same_config(old: dict | None, cfg: DatasetConfig) -> bool:
@@ -737,49 +794,6 @@ def _resume_states(seq: Sequence, ks: list[int], done: dict[int, str]) -> dict |
             if nxt is not None:
                 out[k] = {"exposure_time_s": float(nxt["exposure_time_s"]), "gain": float(nxt["gain"])}
     return out
-
-
-def _run_pool(out_dir: str, cfg_toml: str, todo, workers: int, on_line, states: dict | None = None,
-              sequential: set | None = None):
-    import multiprocessing as mp
-    import queue as _q
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-
-    ctx = mp.get_context("spawn")  # Dr.Jit's threads do not survive fork
-    q = ctx.Queue()
-    # Chunks: whole sequences, split so every worker has work, at most ~2 chunks per
-    # worker per sequence (each chunk pays one scene build + kernel compile).
-    n_seq = len(todo)
-    pieces = max(1, -(-2 * workers // n_seq)) if n_seq < 2 * workers else 1
-    # An auto-exposure sequence is one chunk: its frames depend on the ones before.
-    chunks = []
-    for s, ks in todo:
-        step = len(ks) if s in (sequential or ()) else -(-len(ks) // pieces)
-        chunks += [(s, ks[j:j + step]) for j in range(0, len(ks), step)]
-    states = states or {}
-    ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init, initargs=(q,))
-    try:
-        pending = {ex.submit(_worker_task, out_dir, cfg_toml, s, ks, states.get(s)) for s, ks in chunks}
-        while pending:
-            try:
-                while True:
-                    on_line(q.get(timeout=0.2))
-            except _q.Empty:
-                pass
-            finished, pending = wait(pending, timeout=0, return_when=FIRST_COMPLETED)
-            for f in finished:
-                f.result()  # re-raise a worker's error
-        try:
-            while True:
-                on_line(q.get(timeout=0.5))
-        except _q.Empty:
-            pass
-    except BaseException:
-        for p in list(getattr(ex, "_processes", {}).values()):
-            p.terminate()
-        ex.shutdown(wait=False, cancel_futures=True)
-        raise
-    ex.shutdown(wait=True)
 
 
 # ---------------------------------------------------------------- summaries

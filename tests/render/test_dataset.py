@@ -1,5 +1,6 @@
 """Datasets end to end: determinism, resume after interruption, config errors, CLI."""
 
+import contextlib
 import hashlib
 import json
 import os
@@ -15,6 +16,7 @@ import pytest
 from alight import config
 from alight.cli import main
 from alight.config import ConfigError, from_dict
+from alight.render import dataset as ds
 from alight.render.dataset import (DatasetConfig, DatasetExistsError, expand, format_summary, generate, load_config,
                                    summarize)
 from alight.render.imageio import read_png
@@ -90,6 +92,148 @@ def test_same_seed_same_bytes_whatever_the_worker_count(reference, tmp_path):
     out = tmp_path / "two"
     generate(from_dict(DatasetConfig, TINY), out, workers=2, progress=False)
     assert _digest(out) == _digest(reference)
+
+
+def test_split_sequences_same_bytes_on_two_workers(tmp_path):
+    """Without auto-exposure a sequence is split into several tasks, rendered by
+    different worker processes: still the bytes of one in-process worker."""
+    metered = {**TINY, "camera": {**TINY["camera"], "sensor": {"exposure": "metered"}}}
+    cfg = from_dict(DatasetConfig, metered)
+    assert len(ds._batches(expand(cfg), [(s.index, list(range(s.n_frames))) for s in expand(cfg)], 2)) == 4
+    generate(cfg, tmp_path / "one", workers=1, progress=False)
+    generate(cfg, tmp_path / "two", workers=2, progress=False)
+    assert _digest(tmp_path / "two") == _digest(tmp_path / "one")
+
+
+_render_frames = ds.render_frames
+
+
+def _fail_second_sequence(out_dir, cfg_toml, seq_index, ks, threads=1, sensor_states=None):
+    if seq_index == 1:
+        raise RuntimeError("render failed on purpose")
+    return _render_frames(out_dir, cfg_toml, seq_index, ks, threads, sensor_states)
+
+
+def test_a_failing_task_stops_nothing_else_and_is_reported(reference, tmp_path, monkeypatch):
+    out = tmp_path / "failing"
+    with monkeypatch.context() as m:
+        m.setattr(ds, "render_frames", _fail_second_sequence)
+        with pytest.raises(RuntimeError, match=r"1 of 2 render tasks failed; the first \(sequence 1, frames 0-2\): "
+                                               r"RuntimeError: render failed on purpose"):
+            generate(from_dict(DatasetConfig, TINY), out, workers=1, progress=False)
+    assert [r.frame for r in read_frames(out)] == [0, 1, 2]  # the other task's frames are kept
+    generate(from_dict(DatasetConfig, TINY), out, workers=1, progress=False)
+    assert _digest(out) == _digest(reference)
+
+
+def test_a_frame_whose_exr_survived_is_not_rendered_again(reference, tmp_path, monkeypatch):
+    """A run killed after a frame's images but before its record: the resumed run
+    delivers that frame from its EXR (same bytes) instead of rendering it."""
+    import shutil
+
+    out = tmp_path / "lost-records"
+    shutil.copytree(reference, out)
+    lines = (out / "frames.jsonl").read_text().splitlines()
+    (out / "frames.jsonl").write_text("\n".join(lines[:1]) + "\n")  # records of frames 1-5 lost
+    (out / "exr" / "000004.exr").unlink()                          # frame 4 never got that far
+    rendered = []
+    real_linear = ds.SequenceCamera.linear
+
+    def linear(self, st, seed, state=None, spp=None):
+        rendered.append(seed)
+        return real_linear(self, st, seed, state, spp)
+
+    monkeypatch.setattr(ds.SequenceCamera, "linear", linear)
+    ds._worker_cache.clear()  # a fresh renderer, as in a new worker: posed by nothing rendered before
+    generate(from_dict(DatasetConfig, TINY), out, workers=1, progress=False)
+    assert rendered == [ds.mitsuba_seed(7, 4)]
+    assert _digest(out) == _digest(reference)
+
+
+def test_ground_truth_of_a_reused_exr_is_taken_at_its_own_poses(reference, tmp_path):
+    """The worker's renderer was last posed by a later frame (here frame 5, whose
+    quadrotor body hides the tag from frame 3's camera): a frame delivered from its EXR
+    still gets the ground truth (line of sight, shadows) of its own poses."""
+    import shutil
+
+    out = tmp_path / "reuse"
+    shutil.copytree(reference, out)
+    (out / "exr" / "000005.exr").unlink()
+    (out / "png" / "000003.png").unlink()
+    toml = config.dumps_toml(from_dict(DatasetConfig, TINY))
+    ds._worker_cache.clear()
+    ds.render_frames(str(out), toml, 1, [2])                 # renders frame 5
+    line = ds.render_frames(str(out), toml, 1, [0])[0]      # frame 3, from its EXR
+    assert line == (reference / "frames.jsonl").read_text().splitlines()[3]
+    images = lambda d: {k: v for k, v in _digest(d).items() if "/" in k}  # noqa: E731
+    assert images(out) == images(reference)
+
+
+def _dask_env(tmp_path) -> dict:
+    """What a user gives the workers of a scheduler of their own (README): one thread per
+    library, their temporary files outside the repository."""
+    from alight.runtime.executor import THREAD_ENV_VARS
+
+    return {**os.environ, **{v: "1" for v in THREAD_ENV_VARS}, "TMPDIR": str(tmp_path)}
+
+
+def _start_scheduler_and_workers(tmp_path, n_workers: int = 2):
+    """`dask scheduler` on loopback (scheduler file in ``tmp_path``) and ``n_workers``
+    `dask worker` processes, one thread each, as a user would start them."""
+    tmp_path.mkdir(exist_ok=True)
+    dask = str(Path(sys.executable).with_name("dask"))
+    sched_file = tmp_path / "scheduler.json"
+    run = dict(cwd=tmp_path, env=_dask_env(tmp_path), start_new_session=True, stdout=subprocess.DEVNULL,
+               stderr=subprocess.DEVNULL)
+    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                               "--dashboard-address", "127.0.0.1:0", "--scheduler-file", str(sched_file)], **run)]
+    deadline = time.time() + 60
+    while time.time() < deadline and not (sched_file.exists() and sched_file.read_text().strip().endswith("}")):
+        time.sleep(0.05)
+    for i in range(n_workers):
+        procs.append(subprocess.Popen([dask, "worker", "--scheduler-file", str(sched_file), "--nthreads", "1",
+                                       "--nworkers", "1", "--no-dashboard", "--local-directory",
+                                       str(tmp_path / f"w{i}")], **run))
+    return procs, sched_file
+
+
+def _stop(procs) -> None:
+    for p in reversed(procs):
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(p.pid, signal.SIGTERM)
+    for p in reversed(procs):
+        try:
+            p.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+
+
+def test_rendered_through_a_dask_scheduler_and_two_workers(reference, tmp_path):
+    """A real `dask scheduler` and two `dask worker` processes on loopback: the CLI's
+    --scheduler renders the same bytes; a resume through --scheduler-file too."""
+    from distributed import Client
+
+    procs, sched_file = _start_scheduler_and_workers(tmp_path / "cluster")
+    try:
+        address = json.loads(sched_file.read_text())["address"]
+        with Client(address, set_as_default=False, timeout=60) as c:
+            c.wait_for_workers(2, timeout=60)
+            pids = set(c.run(os.getpid).values())
+        assert len(pids) == 2 and os.getpid() not in pids
+        cfg_file = tmp_path / "tiny.toml"
+        cfg_file.write_text(config.dumps_toml(from_dict(DatasetConfig, TINY)))
+        out = tmp_path / "ds"
+        args = ["dataset", "--config", str(cfg_file), "--out", str(out), "--workers", "2", "--quiet"]
+        assert main([*args, "--scheduler", address]) == 0
+        assert _digest(out) == _digest(reference)
+        (out / "png" / "000001.png").unlink()
+        (out / "exr" / "000005.exr").unlink()
+        assert main([*args, "--scheduler-file", str(sched_file)]) == 0
+        assert _digest(out) == _digest(reference)
+    finally:
+        _stop(procs)
+    assert not list(Path.cwd().glob("dask-worker-space*"))
 
 
 def test_resume_after_partial_run_is_byte_identical(reference, tmp_path):
