@@ -240,6 +240,48 @@ def cmd_land(args) -> int:
     return 0 if m["landed"] else 1
 
 
+def cmd_campaign(args) -> int:
+    from .eval.campaign import format_summary, list_presets, load_campaign, run_campaign
+
+    if args.list_presets:
+        for name in list_presets():
+            print(name)
+        return 0
+    cfg, source = load_campaign(args.preset, args.config)
+    executor = _executor_config(args)
+    out = args.out or f"campaigns/{cfg.name}"
+    s = run_campaign(cfg, out, executor, source=source, progress=not args.quiet, overwrite=args.overwrite,
+                     retry_failed=args.retry_failed, report=not args.no_report)
+    print(format_summary(s, out))
+    unfinished = s["trials"] - s["finished"]
+    if unfinished:
+        print(f"note: {unfinished} trial(s) were lost with their worker; run the same command again to fly them",
+              file=sys.stderr)
+    return 1 if unfinished else 0
+
+
+def _executor_config(args):
+    """ExecutorConfig from --workers / --scheduler / --scheduler-file (errors name the flag)."""
+    from .runtime.executor import ExecutorConfig
+
+    try:
+        return ExecutorConfig(workers=args.workers if args.workers is not None else 0, scheduler=args.scheduler,
+                              scheduler_file=args.scheduler_file)
+    except ValueError as e:
+        flag = str(e).split(":", 1)[0].replace("_", "-")
+        raise ConfigError(f"--{flag}", str(e).split(": ", 1)[-1]) from e
+
+
+def cmd_report(args) -> int:
+    from .eval.report import write_report
+
+    if not (Path(args.campaign) / "trials.parquet").is_file():
+        raise ConfigError("", f"{args.campaign} holds no campaign results (no trials.parquet)")
+    paths = write_report(args.campaign)
+    print(f"wrote {paths['html']}, {paths['md']} and {len(paths['plots'])} plots in {Path(args.campaign) / 'plots'}")
+    return 0
+
+
 def cmd_doctor(args) -> int:
     from .render.backend import choose_variant, find_libllvm
 
@@ -366,6 +408,40 @@ def _add_land(sub) -> None:
     la.set_defaults(func=cmd_land)
 
 
+def _add_campaign(sub) -> None:
+    c = sub.add_parser("campaign", help="many seeded landings over a design of axes, on dask; resumable",
+                       description="Fly a campaign of closed-loop landings (axes over any `alight land` setting, grids "
+                                   "or Latin-hypercube ranges, seeds per cell) on a dask LocalCluster or an existing "
+                                   "scheduler, write trials.csv / trials.parquet, one folder per trial and the report. "
+                                   "Running the same command again flies only the trials not finished yet: "
+                                   "`alight campaign --preset smoke --out campaigns/smoke`.")
+    g = c.add_mutually_exclusive_group()
+    g.add_argument("--preset", help="built-in campaign (presets/campaign-*.toml): smoke, envelope, shadow-stress, "
+                                    "detector-ablation")
+    g.add_argument("--config", help="campaign TOML file (see presets/campaign-*.toml for the format)")
+    _add_out_and_quiet(c, "campaign folder (default campaigns/<name>)")
+    c.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default: CPU cores; 1: in this process); results are the same for any N")
+    c.add_argument("--scheduler", help="address of an existing dask scheduler, tcp://HOST:PORT (workers elsewhere; "
+                                       "--out must be on a filesystem they share)")
+    c.add_argument("--scheduler-file", help="scheduler file of an existing dask scheduler (dask scheduler --scheduler-file)")
+    c.add_argument("--overwrite", action="store_true", help="use an --out that holds another campaign (nothing is deleted)")
+    c.add_argument("--retry-failed", action="store_true", help="fly again the trials that raised an error")
+    c.add_argument("--no-report", action="store_true", help="skip the report at the end (`alight report DIR` writes it)")
+    c.add_argument("--list-presets", action="store_true", help="list the built-in campaigns and exit")
+    c.set_defaults(func=cmd_campaign)
+
+
+def _add_report(sub) -> None:
+    r = sub.add_parser("report", help="the report of a campaign: report.html, report.md, plots",
+                       description="Write a campaign's report (success against platform speed with Wilson 95% "
+                                   "intervals per detector, touchdown and time-to-land distributions, detection against "
+                                   "shadow and sun, failures by axis, the failing trials with their re-fly commands): "
+                                   "`alight report campaigns/smoke`.")
+    r.add_argument("campaign", help="campaign folder (from `alight campaign`)")
+    r.set_defaults(func=cmd_report)
+
+
 def _add_doctor(sub) -> None:
     doc = sub.add_parser("doctor", help="which Mitsuba variant alight uses and why",
                          description="Print the Mitsuba variant alight will use, why, and the libraries found.")
@@ -376,7 +452,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="alight", description="Vision-based quadrotor landing on a moving platform: "
                                 "physically based datasets, detector scoring, closed-loop landing.")
     sub = p.add_subparsers(dest="verb", required=True)
-    for add in (_add_dataset, _add_render, _add_score, _add_detect, _add_estimate, _add_land, _add_doctor):
+    for add in (_add_dataset, _add_render, _add_score, _add_detect, _add_estimate, _add_land, _add_campaign,
+                _add_report, _add_doctor):
         add(sub)
     return p
 

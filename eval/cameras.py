@@ -22,6 +22,7 @@ the geometric camera adds the detector's size limit (``min_side_px``) and its dr
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import Protocol
@@ -35,9 +36,11 @@ from ..detector.types import Detection
 from ..render.camera import CameraConfig, intrinsics, tag_view
 from ..render.scene import RenderConfig
 from ..scenes import tags as _tags
+from ..scenes.approach import ApproachConfig
+from ..scenes.motion import MotionConfig
 from ..scenes.scenario import ScenarioConfig, WorldState
 
-__all__ = ["GeometricCameraConfig", "CameraFrame", "LoopCamera", "GeometricCamera", "RenderedCamera"]
+__all__ = ["GeometricCameraConfig", "CameraFrame", "LoopCamera", "GeometricCamera", "RenderedCamera", "scene_layout"]
 
 
 @configclass
@@ -105,20 +108,42 @@ class GeometricCamera:
         return CameraFrame(world.t, fd, None, None)
 
 
+def scene_layout(scenario: ScenarioConfig, camera: CameraConfig) -> ScenarioConfig:
+    """The part of ``scenario`` a :class:`~alight.render.scene.SceneRenderer` is built from
+    (tag, print, deck, casters, sun and sky, quadrotor, camera mount): everything but the
+    platform's motion, and, unless the camera renders motion blur (whose sub-frame poses
+    the renderer computes from the scenario's approach), the approach and duration. Two
+    scenarios with the same layout (and the same camera, render settings and threads) can
+    share one renderer: every frame re-poses the whole scene."""
+    out = dataclasses.replace(scenario, platform=dataclasses.replace(scenario.platform, motion=MotionConfig()))
+    if camera.motion_blur_subframes > 0:
+        return dataclasses.replace(out, platform=scenario.platform)
+    return dataclasses.replace(out, approach=ApproachConfig(), duration=ScenarioConfig().duration)
+
+
 class RenderedCamera:
     """Mitsuba render + the datasets' camera model + a detector variant on the delivered
-    images (module doc); the sensor's noise comes from ``rng``."""
+    images (module doc); the sensor's noise comes from ``rng``. ``renderer``: a prebuilt
+    :class:`~alight.render.scene.SceneRenderer` of the same :func:`scene_layout`, camera
+    and render settings to reuse (a campaign's worker keeps one per layout); the frames
+    are the same as from a fresh one (the camera model's state is this camera's own)."""
 
     rendered = True
 
     def __init__(self, scenario: ScenarioConfig, camera: CameraConfig, render: RenderConfig, rate_hz: float,
                  variant: str, detector: DetectorConfig, design: _tags.PadDesign, rng: np.random.Generator,
-                 threads: int | None = None):
+                 threads: int | None = None, renderer=None):
         from ..detector.pipeline import TagDetector
         from ..render.dataset import SequenceCamera, camera_label
         from ..render.scene import SceneRenderer
 
-        self.renderer = SceneRenderer(scenario, camera, render, threads=threads)
+        if renderer is None:
+            renderer = SceneRenderer(scenario, camera, render, threads=threads)
+        elif (renderer.camera, renderer.render_cfg) != (camera, render) or \
+                scene_layout(renderer.scenario, camera) != scene_layout(scenario, camera):
+            raise ValueError("RenderedCamera: the given renderer was built for another scene layout, camera or "
+                             "render settings")
+        self.renderer = renderer
         self.camera = SequenceCamera(self.renderer, rate_hz)
         self.rng = rng
         self.detector = TagDetector(variant, detector, self.renderer.K, design)

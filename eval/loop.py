@@ -285,14 +285,15 @@ def world_state(cfg: LandConfig, t: float, ps: _motion.PlatformState, q: _plant.
     return WorldState(t, T_WP, q.T_WB, T_WC, T_WF, ps, direction_to_sun_W(el, az), el, az)
 
 
-def make_camera(cfg: LandConfig, rng: np.random.Generator) -> LoopCamera:
-    """The loop camera ``cfg.camera_mode`` names, its noise drawn from ``rng``."""
+def make_camera(cfg: LandConfig, rng: np.random.Generator, renderer=None) -> LoopCamera:
+    """The loop camera ``cfg.camera_mode`` names, its noise drawn from ``rng``; a rendered
+    camera reuses ``renderer`` when given (see :class:`~alight.eval.cameras.RenderedCamera`)."""
     design = pad_design(cfg.scenario.tag)
     if cfg.camera_mode == "geometric":
         return GeometricCamera(cfg.geometric, cfg.camera, design, rng)
     threads = None if cfg.render_threads == 0 else cfg.render_threads
     return RenderedCamera(cfg.scenario, cfg.camera, cfg.render, cfg.rates.camera_hz, cfg.variant, cfg.detector,
-                          design, rng, threads=threads)
+                          design, rng, threads=threads, renderer=renderer)
 
 
 # ------------------------------------------------------------------ the loop
@@ -301,12 +302,18 @@ def make_camera(cfg: LandConfig, rng: np.random.Generator) -> LoopCamera:
 class ClosedLoop:
     """The closed loop of one flight (module doc). Build it from a :class:`LandConfig`,
     then :meth:`run` it (or :meth:`tick` it step by step); ``camera`` replaces the one
-    the config names (tests, benchmarks)."""
+    the config names (tests, benchmarks). ``renderer`` (a SceneRenderer of this scene
+    layout) and ``planner`` (a :class:`~alight.control.Planner` of ``cfg.planner``) are
+    reused instead of built when given (campaign workers keep them between flights); the
+    flight is the same as with fresh ones."""
 
-    def __init__(self, cfg: LandConfig, camera: LoopCamera | None = None, keep_video: bool = False):
+    def __init__(self, cfg: LandConfig, camera: LoopCamera | None = None, keep_video: bool = False,
+                 renderer=None, planner: Planner | None = None):
         self.cfg = cfg
         rng_cam, rng_wind, rng_nav = (np.random.default_rng(s) for s in np.random.SeedSequence(cfg.seed).spawn(3))
-        self.camera = camera if camera is not None else make_camera(cfg, rng_cam)
+        if camera is None:   # (make_camera is called as before when there is no renderer to reuse)
+            camera = make_camera(cfg, rng_cam) if renderer is None else make_camera(cfg, rng_cam, renderer=renderer)
+        self.camera = camera
         self.nav = NavigationSensor(cfg.navigation, rng_nav)
         self.own_noise = OwnStateNoise.from_nav(self.nav.p)
         # The geometric camera's corner noise is known exactly (independent per corner): the
@@ -324,7 +331,9 @@ class ClosedLoop:
         self.mount = GimbalMount(R_GC=R_GC(sc.camera_mount), p_GC=np.zeros(3), p_BPG=np.asarray(sc.camera_mount.p_BG))
         self.ekf = TargetEKF(cfg.ekf)
         self.poses = PoseHistory()
-        self.planner = Planner(cfg.planner)
+        if planner is not None and planner.cfg != cfg.planner:
+            raise ValueError("ClosedLoop: the given planner was built for another PlannerConfig")
+        self.planner = planner if planner is not None else Planner(cfg.planner)
         self.mission = Mission(cfg.mission)
         self.tracker = PositionController(cfg.tracking)
         self.wind = _plant.Wind(cfg.wind, rng_wind)
