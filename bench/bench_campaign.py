@@ -7,7 +7,9 @@ Cases (each a fresh campaign folder, the trials flown through ``run_tasks`` exac
 - geometric: the fast-geometric scenario at 3 m/s, N seeds;
 - rendered: the default scenario (Mitsuba 320x240, 2 spp, one Dr.Jit thread per trial),
   N seeds (one scene layout: the workers reuse their renderer after the first trial);
-- with 1 worker (in this process) and 2 (a LocalCluster started for the call).
+- with 1 worker (in this process) and 2 (a LocalCluster started for the call);
+- the machine's own ceiling: a CPU-bound pure-Python loop in one process, then in two at
+  once (on this VM two processes do not run at twice the speed of one).
 
 Per case: wall time from the call to the last outcome (cluster start included), trials
 per minute (also counted from each worker's first outcome on: the steady rate), the
@@ -39,6 +41,27 @@ from alight.runtime.executor import ExecutorConfig, Task, run_tasks
 
 def noop() -> None:
     return None
+
+
+def spin(n: int = 20_000_000) -> float:
+    """CPU-bound pure Python, timed: the machine's own 2-process ceiling."""
+    t0 = time.perf_counter()
+    x = 0
+    for i in range(n):
+        x += i * i
+    return time.perf_counter() - t0
+
+
+def machine_ceiling() -> str:
+    """Two CPU-bound processes at once against one alone: what 2 workers can reach on this
+    machine at best (a VM's cores may share a physical core or its caches)."""
+    import multiprocessing as mp
+
+    one = spin()
+    with mp.get_context("spawn").Pool(2) as pool:
+        two = pool.map(spin, [20_000_000, 20_000_000])
+    return (f"machine ceiling: one CPU-bound process {one:.2f} s alone, {max(two):.2f} s with a second beside it: "
+            f"2 processes reach at best {2 * one / max(two):.2f}x one")
 
 
 def _trials(scenario: str, n: int, overrides: dict) -> list[cp.Trial]:
@@ -108,6 +131,7 @@ def main() -> None:
     ap.add_argument("--rendered", type=int, default=6, help="rendered trials per case")
     ap.add_argument("--envelope-sample", type=int, default=8, help="envelope trials flown for the projection (0: skip)")
     a = ap.parse_args()
+    print(machine_ceiling(), flush=True)
     cases = [("geometric", _trials("fast-geometric", a.geometric, {"scenario.platform.motion.speed": 3.0,
                                                                     "max_time_s": 20.0})),
              ("rendered", _trials("default", a.rendered, {}))]

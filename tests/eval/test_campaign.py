@@ -478,3 +478,35 @@ def test_a_campaign_on_a_dask_scheduler_with_two_workers_gives_the_same_table(tm
             p.wait(timeout=30)
     assert _table(tmp_path / "dask") == _table(tmp_path / "local")
     assert _metrics_bytes(tmp_path / "dask") == _metrics_bytes(tmp_path / "local")
+
+
+@pytest.mark.slow
+def test_kill_9_of_a_worker_midway_the_campaign_completes_with_the_same_table(tmp_path):
+    """`alight campaign --workers 2` (its own LocalCluster): kill -9 the worker process
+    that finished the first trial while the others fly; its trial in flight is flown
+    again elsewhere (or by its restarted worker) and the table is the uninterrupted one."""
+    cfg, src = _geometric(tmp_path, seeds=8)
+    ref = tmp_path / "reference"
+    cp.run_campaign(cfg, ref, ExecutorConfig(workers=1), source=src, progress=False, report=False)
+    out = tmp_path / "killed-worker"
+    cmd = [sys.executable, "-m", "alight.cli", "campaign", "--config", str(src), "--out", str(out), "--workers", "2",
+           "--quiet", "--no-report"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 180
+        while time.time() < deadline and proc.poll() is None and not list(out.glob("trials/*/metrics.json")):
+            time.sleep(0.02)
+        first = list(out.glob("trials/*/metrics.json"))
+        assert first, "no trial finished"
+        victim = json.loads((first[0].parent / "run.json").read_text())["pid"]
+        assert victim != proc.pid
+        os.kill(victim, signal.SIGKILL)
+        out_text, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err[-3000:]
+    assert len(list(out.glob("trials/*/metrics.json"))) == 8
+    later = {json.loads(p.read_text())["pid"] for p in out.glob("trials/*/run.json")}
+    assert len(later - {victim}) >= 1   # the others were flown by the other (or a restarted) worker
+    assert _table(out) == _table(ref) and _metrics_bytes(out) == _metrics_bytes(ref)
