@@ -450,10 +450,10 @@ def test_report_opens_in_headless_chromium_and_shows_the_success_plot(smoke, tmp
 
 
 @pytest.mark.slow
-def test_a_campaign_on_a_dask_scheduler_with_two_workers_gives_the_same_table(tmp_path):
-    """`dask scheduler` + two `dask worker` processes on loopback, reached by --scheduler-file."""
-    cfg, src = _geometric(tmp_path, seeds=4)
-    cp.run_campaign(cfg, tmp_path / "local", ExecutorConfig(workers=1), source=src, progress=False, report=False)
+def test_the_smoke_campaign_on_a_dask_scheduler_with_two_workers_gives_the_same_table(smoke, tmp_path):
+    """`dask scheduler` + two `dask worker` processes on loopback, reached by --scheduler-file:
+    the smoke preset (its rendered trial included) gives the in-process run's table."""
+    local, _ = smoke
     sched = tmp_path / "scheduler.json"
     dask = str(Path(sys.executable).with_name("dask"))
     env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
@@ -467,7 +467,7 @@ def test_a_campaign_on_a_dask_scheduler_with_two_workers_gives_the_same_table(tm
         procs += [subprocess.Popen([dask, "worker", "--scheduler-file", str(sched), "--nthreads", "1", "--host",
                                     "127.0.0.1", "--no-dashboard", "--local-directory", str(tmp_path / f"w{i}")],
                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env) for i in range(2)]
-        r = subprocess.run([sys.executable, "-m", "alight.cli", "campaign", "--config", str(src), "--out",
+        r = subprocess.run([sys.executable, "-m", "alight.cli", "campaign", "--preset", "smoke", "--out",
                             str(tmp_path / "dask"), "--scheduler-file", str(sched), "--quiet", "--no-report"],
                            capture_output=True, text=True, timeout=300)
         assert r.returncode == 0, r.stderr[-2000:]
@@ -476,8 +476,9 @@ def test_a_campaign_on_a_dask_scheduler_with_two_workers_gives_the_same_table(tm
             p.terminate()
         for p in procs:
             p.wait(timeout=30)
-    assert _table(tmp_path / "dask") == _table(tmp_path / "local")
-    assert _metrics_bytes(tmp_path / "dask") == _metrics_bytes(tmp_path / "local")
+    assert _table(tmp_path / "dask") == _table(local)
+    assert _metrics_bytes(tmp_path / "dask") == _metrics_bytes(local)
+    assert len(_metrics_bytes(local)) == 9
 
 
 @pytest.mark.slow
