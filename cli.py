@@ -2,7 +2,8 @@
 
 Each verb parses its arguments and calls one function; errors in the input (config
 keys, files) end with a one-line message naming the offending key or file and exit
-status 2, without a traceback.
+status 2, without a traceback (``ConfigError``, ``InputError``, ``OSError``); any other
+exception is a bug: its traceback is shown and the exit status is 70.
 """
 
 from __future__ import annotations
@@ -11,9 +12,13 @@ import argparse
 import json
 import os
 import sys
+import traceback
 from pathlib import Path
 
-from .config import ConfigError
+from .config import ConfigError, InputError
+
+#: Exit status of an internal error (a bug; sysexits' EX_SOFTWARE): 2 is bad input, 1 a flight that did not land.
+EXIT_INTERNAL = 70
 
 
 def _add_out_and_quiet(p: argparse.ArgumentParser, out_help: str, required: bool = False) -> None:
@@ -119,26 +124,12 @@ def cmd_detect(args) -> int:
     import numpy as np
 
     from .detector.pipeline import TagDetector, parse_variant
-    from .render.imageio import read_exr, read_png, write_png
-    from .render.sensor import srgb_decode, srgb_encode
+    from .render.imageio import write_png
     from .scenes import tags as _tags
 
     path = Path(args.image)
     v = parse_variant(args.variant)
-    if path.suffix.lower() == ".exr":
-        linear = read_exr(path)
-        scale = float(np.percentile(linear, 99.5)) or 1.0
-        srgb = np.round(srgb_encode(linear / scale) * 255).astype(np.uint8)
-    else:
-        srgb = read_png(path)
-        if srgb.ndim == 2:
-            srgb = np.repeat(srgb[..., None], 3, axis=2)
-        if srgb.dtype == np.uint16:  # a 16-bit PNG is taken as LINEAR counts (raw camera output)
-            linear = srgb.astype(np.float32)
-            srgb = np.round(srgb_encode(linear / 65535.0) * 255).astype(np.uint8)
-        else:
-            srgb = srgb[..., :3]
-            linear = srgb_decode(srgb)  # an 8-bit image is sRGB-encoded: linearised for the invariant
+    srgb, linear = _detect_input(path)
     H, W = srgb.shape[:2]
     if args.K:
         try:
@@ -149,9 +140,13 @@ def cmd_detect(args) -> int:
             raise ConfigError("--K", f"focal lengths must be > 0 and all values finite, got {args.K!r}")
         K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
     else:
-        if not 0 < args.fov_deg < 180:
-            raise ConfigError("--fov-deg", f"{args.fov_deg} is out of range (allowed: > 0 and < 180)")
-        fx = (W / 2) / np.tan(np.radians(args.fov_deg) / 2)
+        if args.fov_deg is None and args.tag_size is not None:
+            raise ConfigError("--tag-size", "a metric pose needs the camera: give --K fx,fy,cx,cy or --fov-deg "
+                                            "(alight does not guess a field of view)")
+        fov = 90.0 if args.fov_deg is None else args.fov_deg   # no pose is computed: K only sizes the search
+        if not 0 < fov < 180:
+            raise ConfigError("--fov-deg", f"{fov} is out of range (allowed: > 0 and < 180)")
+        fx = (W / 2) / np.tan(np.radians(fov) / 2)
         K = np.array([[fx, 0, W / 2 - 0.5], [0, fx, H / 2 - 0.5], [0, 0, 1.0]])
     ncodes = _tags.family_layout(args.family).ncodes
     try:
@@ -192,6 +187,40 @@ def cmd_detect(args) -> int:
             cv2.putText(over, str(d.tag_id), tuple(int(x) for x in d.center_px), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 0, 255), 1)
         write_png(args.overlay, over[..., ::-1])
     return 0
+
+
+def _rgb(img, path: Path):
+    """Any PNG/JPEG layout as (H, W, 3): gray repeated, gray+alpha's gray, RGBA's RGB."""
+    import numpy as np
+
+    if img.ndim == 2:
+        img = img[..., None]
+    if img.ndim != 3 or img.shape[2] not in (1, 2, 3, 4) or min(img.shape[:2]) < 1:
+        raise InputError(f"{path}: unsupported image layout {img.shape} (expected gray, gray+alpha, RGB or RGBA)")
+    c = img.shape[2]
+    return np.repeat(img[..., :1], 3, axis=2) if c <= 2 else np.ascontiguousarray(img[..., :3])
+
+
+def _detect_input(path: Path):
+    """``(srgb8, linear)`` of an image for ``alight detect``: an EXR is linear radiance
+    (scaled to its 99.5th percentile for the 8-bit view), a 16-bit PNG LINEAR counts (raw
+    camera output), an 8-bit image sRGB (linearised for the invariant)."""
+    import numpy as np
+
+    from .render.imageio import read_exr, read_png
+    from .render.sensor import srgb_decode, srgb_encode
+
+    if path.suffix.lower() == ".exr":
+        linear = read_exr(path)
+        scale = float(np.percentile(linear, 99.5)) or 1.0
+        return np.round(srgb_encode(linear / scale) * 255).astype(np.uint8), linear
+    img = _rgb(read_png(path), path)
+    if img.dtype not in (np.uint8, np.uint16):
+        raise InputError(f"{path}: unsupported pixel type {img.dtype} (expected an 8- or 16-bit PNG/JPEG, or an EXR)")
+    if img.dtype == np.uint16:
+        linear = img.astype(np.float32)
+        return np.round(srgb_encode(linear / 65535.0) * 255).astype(np.uint8), linear
+    return img, srgb_decode(img)
 
 
 def cmd_estimate(args) -> int:
@@ -368,7 +397,9 @@ def _add_detect(sub) -> None:
     de.add_argument("--family", default="tag36h11", choices=["tag36h11", "tag16h5", "tagCustom48h12"])
     de.add_argument("--ids", help="comma-separated ids to report (default: all)")
     de.add_argument("--tag-size", type=float, help="tag size [m] (the detected square's edge): enables the pose")
-    de.add_argument("--fov-deg", type=float, default=90.0, help="horizontal field of view for the pose when --K is not given")
+    de.add_argument("--fov-deg", type=float, default=None,
+                    help="horizontal field of view [deg] for the pose when --K is not given (one of them is required "
+                         "with --tag-size)")
     de.add_argument("--K", help="intrinsics fx,fy,cx,cy [px], OpenCV pixel-centre convention")
     de.add_argument("--backend", default="apriltag3", choices=["apriltag3", "aruco"])
     de.add_argument("--quad-decimate", type=float, default=2.0)
@@ -462,21 +493,22 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except ConfigError as e:
-        print(f"alight {args.verb}: error: {e}", file=sys.stderr)
-        return 2
-    except (OSError, ValueError) as e:  # unreadable/unwritable paths, bad values
+    except (ConfigError, InputError, OSError) as e:  # bad config, bad input files, unreadable/unwritable paths
         print(f"alight {args.verb}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
-    except Exception as e:  # DatasetExistsError and friends: one clear line
+    except Exception as e:  # noqa: BLE001
         from .render.dataset import DatasetExistsError
 
         if isinstance(e, DatasetExistsError):
             print(f"alight {args.verb}: error: {e}", file=sys.stderr)
             return 2
-        raise
+        # Anything else is a bug in alight, not the user's input: show where.
+        traceback.print_exc()
+        print(f"alight {args.verb}: internal error ({type(e).__name__}); this is a bug in alight, the traceback "
+              f"above says where (exit {EXIT_INTERNAL})", file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -23,7 +23,7 @@ try:  # Python >= 3.11
 except ModuleNotFoundError:  # pragma: no cover
     import tomli as tomllib  # type: ignore[no-redef]
 
-__all__ = ["ConfigError", "param", "configclass", "check_fields", "from_dict", "to_dict", "load_toml", "loads_toml", "dumps_toml", "replace_path", "get_path"]
+__all__ = ["ConfigError", "InputError", "param", "configclass", "check_fields", "from_dict", "to_dict", "load_toml", "loads_toml", "dumps_toml", "replace_path", "get_path"]
 
 
 class ConfigError(ValueError):
@@ -35,6 +35,14 @@ class ConfigError(ValueError):
     def __init__(self, key: str, message: str):
         self.key = key
         super().__init__(f"{key or '<root>'}: {message}" if key else message)
+
+
+class InputError(ValueError):
+    """Bad input data that the user gave: a file that is not what it should be (an
+    unreadable image, a corrupt manifest line, a dataset of a newer format), a frame whose
+    record does not match, a value on the command line. The message names the file,
+    frame or value. The CLI prints it as one line (exit 2); any other exception is a bug
+    and shows its traceback."""
 
 
 def param(default: Any = dataclasses.MISSING, *, doc: str = "", gt=None, ge=None, lt=None, le=None,

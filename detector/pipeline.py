@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..config import configclass, param
+from ..config import InputError, configclass, param
 from ..scenes import tags as _tags
 from ..scenes.spectra import RGB_RENDERER_ALPHA
 from .invariant import AlphaEstimate, AlphaEstimateConfig, AlphaEstimator, InvariantTransform, invariant_to_u8
@@ -54,12 +54,12 @@ def parse_variant(name: str) -> Variant:
     """``"invariant+window"`` -> Variant; ValueError naming the bad part otherwise."""
     parts = [p.strip() for p in name.split("+") if p.strip()]
     if not parts:
-        raise ValueError("empty detector variant name")
+        raise InputError("empty detector variant name")
     bad = [p for p in parts if p not in PARTS]
     if bad:
-        raise ValueError(f"unknown detector variant part {bad[0]!r} in {name!r} (parts: {', '.join(PARTS)}, joined by '+')")
+        raise InputError(f"unknown detector variant part {bad[0]!r} in {name!r} (parts: {', '.join(PARTS)}, joined by '+')")
     if "gray" in parts and len(parts) > 1:
-        raise ValueError(f"'gray' is the plain baseline and combines with nothing (got {name!r}); "
+        raise InputError(f"'gray' is the plain baseline and combines with nothing (got {name!r}); "
                          f"use e.g. 'window' for a windowed grey detector")
     return Variant(**{p: True for p in parts if p != "gray"})
 

@@ -66,7 +66,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import config as _config
-from ..config import configclass, param
+from ..config import InputError, configclass, param
 from ..detector.pipeline import parse_variant
 from ..estimation.consistency import chi2_mean_band, normalised_squared
 from ..estimation.ekf import EKFConfig, TargetEKF
@@ -166,7 +166,7 @@ def _read_scores(path: Path) -> list[dict]:
             try:
                 out.append(json.loads(line))
             except json.JSONDecodeError as e:
-                raise ValueError(f"{path}:{i + 1}: corrupt score record ({e})") from e
+                raise InputError(f"{path}:{i + 1}: corrupt score record ({e})") from e
     return out
 
 
@@ -221,13 +221,13 @@ def _pair_by_sequence(recs, score_recs: list[dict], score_path: Path, dataset: P
     score records were not made on this dataset."""
     by_frame = {r.frame: r for r in recs}
     if len(score_recs) != len(recs) or any(s["frame"] not in by_frame for s in score_recs):
-        raise ValueError(f"{score_path}: {len(score_recs)} score records for {len(recs)} dataset "
+        raise InputError(f"{score_path}: {len(score_recs)} score records for {len(recs)} dataset "
                          f"frames in {dataset}: were these scores made on another dataset? Re-run `alight score`.")
     groups: dict[int, list] = {}
     for sc in score_recs:
         rec = by_frame[sc["frame"]]
         if abs(float(sc["t"]) - rec.t) > 1e-9 or sc["sequence"] != rec.sequence:
-            raise ValueError(f"frame {rec.frame}: score record (t={sc['t']}, sequence {sc['sequence']}) does not "
+            raise InputError(f"frame {rec.frame}: score record (t={sc['t']}, sequence {sc['sequence']}) does not "
                              f"match the dataset (t={rec.t}, sequence {rec.sequence})")
         groups.setdefault(rec.sequence, []).append((rec, sc))
     return {seq: sorted(groups[seq], key=lambda p: (p[0].t, p[0].frame)) for seq in sorted(groups)}

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import config as _config
-from ..config import configclass, param
+from ..config import InputError, configclass, param
 from ..detector.invariant import alpha_from_peaks
 from ..detector.pipeline import DetectorConfig, TagDetector, parse_variant
 from ..render.imageio import read_exr, read_png
@@ -193,7 +193,7 @@ def _note_alpha(out: list[dict], first: int, det) -> None:
 def _read_image(path: Path, name: str, dtype) -> np.ndarray:
     img = read_png(path)
     if img.ndim != 3 or img.shape[2] != 3 or img.dtype != dtype:
-        raise ValueError(f"{name}: expected a {np.dtype(dtype).itemsize * 8}-bit RGB PNG, got {img.dtype} {img.shape}")
+        raise InputError(f"{name}: expected a {np.dtype(dtype).itemsize * 8}-bit RGB PNG, got {img.dtype} {img.shape}")
     return img
 
 
@@ -219,14 +219,14 @@ def read_inputs(root: Path, rec: FrameRecord, invariant: bool, image_input: str,
     if image_input == ORACLE:
         exr = read_exr(root / rec.exr)
         if exr.ndim != 3 or exr.shape[2] != 3:
-            raise ValueError(f"{rec.exr}: expected an RGB EXR, got shape {exr.shape}")
+            raise InputError(f"{rec.exr}: expected an RGB EXR, got shape {exr.shape}")
         return (None, exr) if invariant else (_oracle_srgb8(exr, rec), None)
     if not invariant:
         return _read_image(root / rec.png, rec.png, np.uint8), None
     if delivered["linear"]["source"] != "png16":
         return None, delivered_linear(_read_image(root / rec.png, rec.png, np.uint8), None)
     if rec.png16 is None:
-        raise ValueError(f"frame {rec.frame}: the camera delivers png16/ but its record names no 16-bit image")
+        raise InputError(f"frame {rec.frame}: the camera delivers png16/ but its record names no 16-bit image")
     return None, _read_image(root / rec.png16, rec.png16, np.uint16)
 
 

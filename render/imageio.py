@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config import InputError
 from ..runtime import atomic_path
 
 
@@ -72,7 +73,7 @@ def read_exr(path) -> np.ndarray:
     if err is not None:
         first = next((line for line in chatter[0].splitlines() if line.strip()), "")
         detail = f"{err}" + (f"; OpenEXR: {first.removeprefix(str(path) + ': ')}" if first else "")
-        raise ValueError(f"{path}: not a readable EXR file ({detail})") from err
+        raise InputError(f"{path}: not a readable EXR file ({detail})") from err
     if "RGB" in ch:
         return np.asarray(ch["RGB"].pixels, dtype=np.float32)
     if "RGBA" in ch:
@@ -80,7 +81,7 @@ def read_exr(path) -> np.ndarray:
     if "Y" in ch:
         y = np.asarray(ch["Y"].pixels, dtype=np.float32)
         return np.repeat(y[..., None], 3, axis=2)
-    raise ValueError(f"{path}: EXR has no RGB or Y channels (has {sorted(ch)})")
+    raise InputError(f"{path}: EXR has no RGB or Y channels (has {sorted(ch)})")
 
 
 def write_png(path, img: np.ndarray) -> None:
@@ -105,7 +106,7 @@ def read_png(path) -> np.ndarray:
         raise FileNotFoundError(f"no image file at {path}")
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if img is None:
-        raise ValueError(f"{path}: not a readable image")
+        raise InputError(f"{path}: not a readable image")
     if img.ndim == 3:
         img = img[..., 2::-1] if img.shape[2] >= 3 else img
     return np.ascontiguousarray(img)

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config import InputError
+
 SCHEMA_VERSION = 1
 
 
@@ -111,11 +113,11 @@ def read_frames(dataset_dir) -> list[FrameRecord]:
         except (json.JSONDecodeError, TypeError, KeyError) as e:
             if i == len(lines) - 1:  # last line without newline: killed mid-write
                 break
-            raise ValueError(f"{path}:{i + 1}: corrupt frame record ({e})") from e
+            raise InputError(f"{path}:{i + 1}: corrupt frame record ({e})") from e
     return sorted(out, key=lambda r: r.frame)
 
 
-class SchemaVersionError(ValueError):
+class SchemaVersionError(InputError):
     """A dataset written by a newer alight whose format this one cannot read."""
 
 
@@ -129,12 +131,12 @@ def read_dataset_meta(dataset_dir) -> dict:
     try:
         meta = json.loads(path.read_text())
     except json.JSONDecodeError as e:
-        raise ValueError(f"{path}: not valid JSON ({e})") from e
+        raise InputError(f"{path}: not valid JSON ({e})") from e
     if not isinstance(meta, dict):
-        raise ValueError(f"{path}: expected a JSON object, got {type(meta).__name__}")
+        raise InputError(f"{path}: expected a JSON object, got {type(meta).__name__}")
     version = meta.get("schema_version", 1)
     if not isinstance(version, int) or isinstance(version, bool) or version < 1:
-        raise ValueError(f"{path}: schema_version must be a positive integer, got {version!r}")
+        raise InputError(f"{path}: schema_version must be a positive integer, got {version!r}")
     if version > SCHEMA_VERSION:
         raise SchemaVersionError(f"{path}: schema_version {version} is newer than this alight reads "
                                  f"(up to {SCHEMA_VERSION}); update alight to read this dataset")
