@@ -50,7 +50,7 @@ from typing import Any
 import numpy as np
 
 from .. import config as _config
-from ..config import ConfigError, configclass, param
+from ..config import ConfigError, InputError, configclass, param
 from ..runtime.executor import ExecutorConfig, Task, TaskOutcome, run_tasks, worker_cache
 from ..scenes import tags as _tags
 from ..scenes.scenario import ScenarioConfig, WorldState, pad_design, world_states
@@ -585,19 +585,32 @@ def _alight_version() -> str:
 
 
 def _valid_done_lines(out: Path, n_total: int) -> dict[int, str]:
-    """Frame index -> record line for frames fully on disk (line and both images)."""
+    """Frame index -> record line for frames fully on disk (line and both images).
+
+    Records are appended with one ``write()`` each, so only the LAST line can be torn (a
+    killed run's, with no newline after it): it is dropped. Any other line that does not
+    parse, or names a frame outside the dataset, means the manifest was damaged: an
+    InputError names the file and line, and nothing is changed or re-rendered."""
     path = out / "frames.jsonl"
     if not path.exists():
         return {}
+    lines = path.read_text().split("\n")   # the last element: after the final newline ('' if intact)
     done = {}
-    for line in path.read_text().split("\n"):
+    for i, line in enumerate(lines):
         if not line.strip():
             continue
         try:
             rec = FrameRecord.from_json(line)
-        except Exception:
-            continue  # a partial last line from a killed run
-        if (0 <= rec.frame < n_total and (out / rec.exr).is_file() and (out / rec.png).is_file()
+        except Exception as e:  # noqa: BLE001 - any parse failure
+            if i == len(lines) - 1:
+                continue  # the torn last line of a killed run
+            raise InputError(f"{path}:{i + 1}: unparsable frame record ({type(e).__name__}: {e}); the manifest is "
+                             f"damaged: repair or delete that line (its frame is then rendered again); nothing was "
+                             f"changed") from e
+        if not 0 <= rec.frame < n_total:
+            raise InputError(f"{path}:{i + 1}: frame {rec.frame} is outside this dataset's 0..{n_total - 1}; the "
+                             f"manifest is damaged or from another config: nothing was changed")
+        if ((out / rec.exr).is_file() and (out / rec.png).is_file()
                 and (rec.png16 is None or (out / rec.png16).is_file())):
             done[rec.frame] = line
     return done
@@ -634,11 +647,11 @@ def generate(cfg: DatasetConfig, out_dir, workers: int = 1, overwrite: bool = Fa
     cfg_toml = _config.dumps_toml(cfg)
     _prepare_folder(out, cfg, meta["variant"], overwrite)
     out.mkdir(parents=True, exist_ok=True)
+    done = _valid_done_lines(out, n_total)   # first: a damaged manifest stops the run before any write
     remove_stale_temps(out)   # half-written files of a killed run (a SIGKILL skips their clean-up)
     atomic_write_text(out / "dataset.json", json.dumps(meta, indent=2, sort_keys=True) + "\n")
     atomic_write_text(out / "config.toml", cfg_toml)
 
-    done = _valid_done_lines(out, n_total)
     # Keep only complete records: rewrite the manifest before appending.
     atomic_write_text(out / "frames.jsonl", "".join(done[i] + "\n" for i in sorted(done)))
     todo = [(s.index, [k for k in range(s.n_frames) if s.first_frame + k not in done]) for s in seqs]

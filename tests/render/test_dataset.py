@@ -249,6 +249,28 @@ def test_resume_after_partial_run_is_byte_identical(reference, tmp_path):
     assert _digest(out) == _digest(reference)
 
 
+@pytest.mark.parametrize("damage", ["unparsable", "out-of-range"])
+def test_a_damaged_manifest_line_stops_the_run_and_changes_nothing(reference, tmp_path, capsys, damage):
+    """Only the last line can be torn (one write() per record); a damaged line elsewhere is
+    reported by file and line, and the folder is left exactly as it was."""
+    import shutil
+
+    out = tmp_path / "damaged"
+    shutil.copytree(reference, out)
+    lines = (out / "frames.jsonl").read_text().splitlines()
+    bad = lines[2][:30] if damage == "unparsable" else json.dumps({**json.loads(lines[2]), "frame": 99})
+    assert bad != lines[2]
+    (out / "frames.jsonl").write_text("\n".join(lines[:2] + [bad] + lines[3:]) + "\n")
+    (out / "png" / "000004.png").unlink()   # a frame to render, which must NOT be rendered
+    before = _digest(out)
+    cfg_file = tmp_path / "tiny.toml"
+    cfg_file.write_text(config.dumps_toml(from_dict(DatasetConfig, TINY)))
+    assert main(["dataset", "--config", str(cfg_file), "--out", str(out), "--workers", "1", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{out / 'frames.jsonl'}:3:" in err, err
+    assert _digest(out) == before
+
+
 def test_kill_9_then_rerun_finishes_identically(reference, tmp_path):
     out = tmp_path / "killed"
     cfg_file = tmp_path / "tiny.toml"
