@@ -500,7 +500,10 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except Exception as e:  # noqa: BLE001
         from .render.dataset import DatasetExistsError
+        from .runtime import is_interrupt
 
+        if is_interrupt(e):   # a Ctrl-C that a library (Mitsuba) or an interrupted import turned into another error
+            return 130
         if isinstance(e, DatasetExistsError):
             print(f"alight {args.verb}: error: {e}", file=sys.stderr)
             return 2

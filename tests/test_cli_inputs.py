@@ -113,3 +113,19 @@ def test_input_errors_are_one_line_and_bugs_show_their_traceback(tmp_path, capsy
         else:
             assert "Traceback (most recent call last)" in err and "an internal invariant broke" in err
             assert err.rstrip().splitlines()[-1].startswith("alight doctor: internal error (ValueError)")
+
+
+def test_a_ctrl_c_wrapped_in_another_error_exits_130_without_a_traceback(capsys, monkeypatch):
+    """Mitsuba re-raises a KeyboardInterrupt from inside a render as another exception, and
+    an import cut by Ctrl-C surfaces as an ImportError: both are the user's Ctrl-C."""
+    import alight.cli as cli
+
+    def wrapped(args):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as e:
+            raise ImportError("cannot import name 'x' from partially initialized module 'y'") from e
+
+    monkeypatch.setattr(cli, "cmd_doctor", wrapped)
+    assert main(["doctor"]) == 130
+    assert "Traceback" not in capsys.readouterr().err
