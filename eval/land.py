@@ -153,7 +153,7 @@ def landing_metrics(cfg: LandConfig, res: LoopResult, camera_label: str) -> dict
         "plans": len(res.plans), "plans_failed": sum(1 for p in res.plans if not p.success),
         "plan_solvers": sorted({p.solver for p in res.plans}),
         "plan_solve_ms_median": _median_ms([p.solve_time_s for p in res.plans]),
-        **_navigation_metrics(cfg, res.rows), **_consistency_metrics(res),
+        **_navigation_metrics(cfg, res.rows), **_consistency_metrics(res), **_fault_metrics(cfg, res),
         "transitions": [{"t": tr.t, "from": tr.from_mode, "to": tr.to_mode, "reason": tr.reason} for tr in res.transitions],
         "events": [e.to_json() for e in res.events],
     }
@@ -180,6 +180,34 @@ def _navigation_metrics(cfg: LandConfig, rows) -> dict:
             "own_position_rmse_m": _rmse(own_p), "own_velocity_rmse_mps": _rmse(own_v),
             "own_attitude_rmse_deg": [float(v) for v in np.sqrt(np.mean(att ** 2, axis=0))] if len(att) else None,
             "relative_position_rmse_m": _rmse(rel)}
+
+
+def _fault_metrics(cfg: LandConfig, res: LoopResult) -> dict:
+    """What the faults (``[faults]``) did: counts of each fault's events (zero when it is
+    off), the delivered frames' latency, the navigation's error and reported sigma during
+    GNSS outages, the gusts. Only the flight's own span counts (events after its end are
+    not)."""
+    f = res.faults or {}
+    counts = ("frames_dropped", "frames_dropped_in_bursts", "drop_bursts", "frames_frozen", "latency_spikes",
+              "false_detections_injected", "false_detections_accepted", "false_detections_gated",
+              "false_detections_unused", "arrivals_out_of_order")
+    lat = [fr.latency_s for fr in res.frames if fr.arrived and fr.latency_s is not None]
+    outages = [(a, min(b, res.t_end)) for a, b in f.get("gnss_outages", ()) if a < res.t_end]
+    in_out = [r for r in res.rows if r.gnss_ok == 0]
+    gusts = [g for g in f.get("gusts", ()) if g["t0"] < res.t_end]
+    return {"faults": list(f.get("enabled", cfg.faults.enabled_names)),
+            **{k: int(f.get(k, 0)) for k in counts},
+            "measurements_too_old": int(f.get("measurements_too_old", 0)),
+            "detections_delivered": sum(1 for fr in res.frames if fr.arrived and fr.detected),
+            "latency_mean_s": float(np.mean(lat)) if lat else None,
+            "latency_std_s": float(np.std(lat)) if lat else None,
+            "latency_max_s": float(np.max(lat)) if lat else None,
+            "gnss_outages": len(outages), "gnss_outage_s": float(sum(b - a for a, b in outages)),
+            "own_position_error_max_in_outage_m": (max(math.dist((r.nav_x, r.nav_y, r.nav_z), (r.x, r.y, r.z))
+                                                       for r in in_out) if in_out else None),
+            "nav_sigma_max_m": (max(max(r.nav_sigma_x, r.nav_sigma_y, r.nav_sigma_z) for r in res.rows)
+                                if res.rows else None),
+            "gusts": len(gusts), "gust_peak_mps": max((g["amplitude_mps"] for g in gusts), default=None)}
 
 
 def _wrap(a: float) -> float:
@@ -323,5 +351,12 @@ def format_metrics(m: dict) -> str:
         t = m["touchdown"]
         lines.append(f"  touchdown: {t['offset_from_tag_m']:.3f} m from the tag centre, descent {t['descent_speed_mps']:.2f} m/s, "
                      f"horizontal {t['horizontal_speed_mps']:.2f} m/s, tilt {t['tilt_deg']:.1f} deg")
+    if m.get("faults"):
+        lines.append(f"  faults ({', '.join(m['faults'])}): dropped {m['frames_dropped']} frames, frozen "
+                     f"{m['frames_frozen']}, false detections {m['false_detections_injected']} (accepted "
+                     f"{m['false_detections_accepted']}, gated {m['false_detections_gated']}), latency "
+                     f"{_num(m['latency_mean_s'], 3)} +- {_num(m['latency_std_s'], 3)} s ({m['latency_spikes']} "
+                     f"spikes, {m['measurements_too_old']} too old), GNSS outage {m['gnss_outage_s']:.1f} s, "
+                     f"gusts {m['gusts']}")
     lines.append(f"  plans: {m['plans']} ({m['plans_failed']} failed), solvers {', '.join(m['plan_solvers']) or '-'}")
     return "\n".join(lines)

@@ -22,9 +22,19 @@ and outputs (frozen dataclasses)::
     every physics tick  step plant    RK4 plant, platform, wind (truth)
 
 Truth is for the plant, the renderer and the scoring only: the camera sees the true
-world; what reaches the estimator and the controllers is the camera's detections. (The
-quadrotor's own pose in the measurement chain and the controllers is still its true
-state: the navigation-estimate issue replaces it; the PoseHistory is where it plugs in.)
+world; what reaches the estimator and the controllers is the camera's detections and the
+navigation's own-state estimate (:mod:`alight.scenes.navigation`).
+
+Faults (``[faults]``, :mod:`alight.scenes.faults`, all off by default): the camera's
+frames pass through :class:`~alight.eval.faults.FaultInjector` (lost, frozen, false
+detections, latency with jitter and spikes) on their way to the flight software; GNSS
+outages act inside the navigation sensor; discrete gusts are added to the plant's wind.
+Each fault draws from its own child of the run seed (``SeedSequence(seed).spawn(10)``:
+children 0-2 are the camera, wind and navigation streams, as without faults), and with
+every fault off none of this code runs: the flight is bit for bit the one without it.
+Measurements arrive out of capture order under jitter and spikes (unless
+``faults.latency.fifo``); the EKF applies each at its capture time by replaying its
+buffered steps (``ekf.delay_buffer_s``; older ones are counted as ``too_old``).
 
 Rates (config ``rates``): physics 200 Hz (the plant sub-steps with RK4 at
 ``plant.rate_hz``), EKF predicted at 200 Hz, control 50 Hz, camera 20 Hz.
@@ -62,11 +72,13 @@ from ..render.scene import RenderConfig
 from ..runtime import is_interrupt
 from ..scenes import motion as _motion
 from ..scenes import plant as _plant
+from ..scenes.faults import FAULT_NAMES, DiscreteGusts, FaultConfig, OutageDrift
 from ..scenes.navigation import NavigationConfig, NavigationSensor, NavState
 from ..scenes.quadrotor import R_GC
 from ..scenes.scenario import R_PF, TAG_LIFT, ScenarioConfig, WorldState, pad_design
 from ..scenes.sun import direction_to_sun_W, sun_angles_deg
 from .cameras import CameraFrame, GeometricCamera, GeometricCameraConfig, LoopCamera, RenderedCamera
+from .faults import FaultInjector, FaultTag
 
 __all__ = ["RatesConfig", "LandConfig", "Measurement", "FrameLog", "LogRow", "Decision", "LoopEvent",
            "LoopResult", "ClosedLoop", "make_camera", "world_state"]
@@ -110,13 +122,15 @@ class LandConfig:
                                      "labelled in every output; the camera still runs and is logged)")
     latency_s: float = param(0.03, ge=0.0, le=1.0, doc="modelled time from capture to the detection's arrival [s] "
                                                        "(fixed, so runs are reproducible; the measured detector "
-                                                       "time is reported beside it)")
+                                                       "time is reported beside it; faults.latency, when "
+                                                       "enabled, draws each frame's latency instead)")
     ekf: EKFConfig = field(default_factory=EKFConfig)
     measurement_noise: MeasurementNoiseConfig = field(default_factory=MeasurementNoiseConfig)
     navigation: NavigationConfig = field(default_factory=NavigationConfig)
     rates: RatesConfig = field(default_factory=RatesConfig)
     plant: _plant.PlantConfig = field(default_factory=_plant.PlantConfig)
     wind: _plant.WindConfig = field(default_factory=_plant.WindConfig)
+    faults: FaultConfig = field(default_factory=FaultConfig)
     gimbal: _plant.GimbalConfig = field(default_factory=_plant.GimbalConfig)
     touchdown: _plant.TouchdownConfig = field(default_factory=_plant.TouchdownConfig)
     mission: MissionConfig = field(default_factory=MissionConfig)
@@ -158,12 +172,16 @@ class InFlight:
     t_arrival: float
     frame: CameraFrame
     true_W: tuple[float, float, float]
+    fault: FaultTag | None = None
 
 
 @dataclass(frozen=True)
 class FrameLog:
     """One line of ``detections.jsonl``: capture time [s], whether the target tag was
-    measured, its measured and true positions in W [m], the detector's wall time [ms]."""
+    measured, its measured and true positions in W [m], the detector's wall time [ms];
+    whether it reached the flight software, the update's NIS and EKF status; and the
+    faults (``[faults]``): lost (``dropped``), delivered stale (``frozen``), the kind of
+    false detection in it, its capture-to-arrival latency [s] and whether a spike is in it."""
 
     t: float
     detected: bool
@@ -172,18 +190,27 @@ class FrameLog:
     detect_ms: float
     arrived: bool = True
     nis: float | None = None
+    dropped: bool = False
+    frozen: bool = False
+    false_detection: str | None = None
+    latency_s: float | None = None
+    latency_spike: bool = False
+    ekf_status: str | None = None
 
     def to_json(self) -> dict:
         return {"t": self.t, "detected": self.detected, "z_W": None if self.z_W is None else list(self.z_W),
-                "true_W": list(self.true_W), "detect_ms": self.detect_ms, "arrived": self.arrived, "nis": self.nis}
+                "true_W": list(self.true_W), "detect_ms": self.detect_ms, "arrived": self.arrived, "nis": self.nis,
+                "dropped": self.dropped, "frozen": self.frozen, "false_detection": self.false_detection,
+                "latency_s": self.latency_s, "latency_spike": self.latency_spike, "ekf_status": self.ekf_status}
 
 
 @dataclass(frozen=True)
 class LogRow:
     """One row of ``trajectory.csv`` (control rate): body state (truth), platform (truth),
     the flight software's target estimate (NaN before there is one) and its error [m], its
-    own-state (navigation) estimate ``nav_*``, and the target estimate's NEES (7-state and
-    3-D position, in the navigation frame; NaN without an EKF estimate)."""
+    own-state (navigation) estimate ``nav_*``, the target estimate's NEES (7-state and
+    3-D position, in the navigation frame; NaN without an EKF estimate), the navigation's
+    reported position std ``nav_sigma_*`` [m] and ``gnss_ok`` (0 during a GNSS outage)."""
 
     t: float
     mode: str
@@ -219,6 +246,10 @@ class LogRow:
     nav_yaw: float
     nees: float
     nees_pos: float
+    nav_sigma_x: float = math.nan
+    nav_sigma_y: float = math.nan
+    nav_sigma_z: float = math.nan
+    gnss_ok: int = 1
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -272,6 +303,7 @@ class LoopResult:
     render_s: tuple[float, ...]
     ekf_resets: int
     video: tuple[tuple[np.ndarray, object], ...]
+    faults: dict = field(default_factory=dict)
 
 
 def world_state(cfg: LandConfig, t: float, ps: _motion.PlatformState, q: _plant.QuadState,
@@ -310,11 +342,18 @@ class ClosedLoop:
     def __init__(self, cfg: LandConfig, camera: LoopCamera | None = None, keep_video: bool = False,
                  renderer=None, planner: Planner | None = None):
         self.cfg = cfg
-        rng_cam, rng_wind, rng_nav = (np.random.default_rng(s) for s in np.random.SeedSequence(cfg.seed).spawn(3))
+        # One stream per consumer; spawn(n)'s first children are spawn(3)'s, so the camera,
+        # wind and navigation streams are those of a loop without faults.
+        rng_cam, rng_wind, rng_nav, *rng_faults = (np.random.default_rng(s) for s in
+                                                   np.random.SeedSequence(cfg.seed).spawn(3 + len(FAULT_NAMES)))
+        rng_fault = dict(zip(FAULT_NAMES, rng_faults))
         if camera is None:   # (make_camera is called as before when there is no renderer to reuse)
             camera = make_camera(cfg, rng_cam) if renderer is None else make_camera(cfg, rng_cam, renderer=renderer)
         self.camera = camera
-        self.nav = NavigationSensor(cfg.navigation, rng_nav)
+        fc = cfg.faults
+        outage = OutageDrift(fc.gnss_outage, rng_fault["gnss_outage"]) if fc.gnss_outage.enabled else None
+        self.nav = NavigationSensor(cfg.navigation, rng_nav, outage=outage)
+        self.gusts = DiscreteGusts(fc.gust, rng_fault["gust"]) if fc.gust.enabled else None
         self.own_noise = OwnStateNoise.from_nav(self.nav.p)
         # The geometric camera's corner noise is known exactly (independent per corner): the
         # flight software's measurement model uses it (a rendered camera's is calibrated,
@@ -323,6 +362,8 @@ class ClosedLoop:
         self.noise = (dataclasses.replace(cfg.measurement_noise, sigma_px=sg, sigma_side_px=sg)
                       if cfg.camera_mode == "geometric" else cfg.measurement_noise)
         design = pad_design(cfg.scenario.tag)
+        self.faults = (FaultInjector(fc, cfg.latency_s, design, cfg.camera, rng_fault) if fc.camera_faults
+                       else None)
         self.tag_sizes = {(t.family, t.tag_id): t.size for t in design.tags}
         self.f_px = float(intrinsics(cfg.camera)[0, 0])
         self.keep_video = keep_video and self.camera.rendered
@@ -368,7 +409,8 @@ class ClosedLoop:
         self.video: list[tuple[np.ndarray, object]] = []
         self.detect_s: list[float] = []
         self.render_s: list[float] = []
-        self.n_frames = self.n_det = self.n_gated = 0
+        self.n_frames = self.n_det = self.n_gated = self.n_too_old = 0
+        self.world: WorldState | None = None   # the last frame's true world (truth: for fault injection only)
         self.wall_first: float | None = None
 
     @property
@@ -384,7 +426,11 @@ class ClosedLoop:
         own = self.own = self.nav.measure(self.q, gimbal.level_roll, gimbal.level_pitch)
         self.poses.push(t, own.p_W, own.R_WB, GimbalAngles(own.gimbal_roll, own.gimbal_pitch))
         if self.step_index % self.n_cam == 0:
-            self.in_flight.append(InFlight(t + self.cfg.latency_s, self.sense(t, gimbal), (self.ps.x, self.ps.y, self.tag_z)))
+            true_W = (self.ps.x, self.ps.y, self.tag_z)
+            if self.faults is None:
+                self.in_flight.append(InFlight(t + self.cfg.latency_s, self.sense(t, gimbal), true_W))
+            else:
+                self._deliver(self.sense(t, gimbal), true_W)
         self.estimate(t, [(f, self.detect(f.frame)) for f in self._arrivals(t)])
         self.touchdown = _plant.detect_touchdown(self.q, self.ps, self.cfg.scenario.platform, self.cfg.touchdown)
         if self.step_index % self.n_ctrl == 0 or self.touchdown is not None:
@@ -406,6 +452,7 @@ class ClosedLoop:
         T_WC = _plant.camera_pose(self.q.T_WB, gimbal, self.cfg.scenario.camera_mount)
         st = world_state(self.cfg, t, self.ps, self.q, T_WC)
         seed = int(np.random.SeedSequence([self.cfg.seed, self.n_frames]).generate_state(1, dtype=np.uint32)[0])
+        self.world = st
         frame = self.camera.capture(st, seed)
         self.n_frames += 1
         if self.n_frames == 1:
@@ -416,6 +463,16 @@ class ClosedLoop:
         if frame.render_s is not None:
             self.render_s.append(frame.render_s)
         return frame
+
+    def _deliver(self, frame: CameraFrame, true_W: tuple[float, float, float]) -> None:
+        """A captured frame through the camera faults (:mod:`alight.eval.faults`): lost
+        (logged as dropped), or on its way with its latency."""
+        out, t_arrival, tag = self.faults.deliver(frame, self.world)
+        if out is None:
+            self.frames.append(FrameLog(frame.t, False, None, true_W, 1e3 * frame.detections.latency_s, arrived=False,
+                                        dropped=True))
+        else:
+            self.in_flight.append(InFlight(t_arrival, out, true_W, tag))
 
     def _arrivals(self, t: float) -> list[InFlight]:
         """The frames that reach the flight software at ``t`` (in capture order)."""
@@ -459,6 +516,9 @@ class ClosedLoop:
                 res = ekf.update(m.t_capture, m.z_W, m.R_W)
                 self.det_since_ctrl = True
                 self.n_gated += res.status == "gated"
+                self.n_too_old += res.status == "too_old"
+            if f.fault is not None and f.fault.false_kind is not None:
+                self.faults.note_false(m is not None, None if res is None else res.status)
             self._log_frame(f, m, res)
         if self.step_index % self.n_ekf == 0 and ekf.initialised:
             ekf.predict_to(t)
@@ -466,8 +526,10 @@ class ClosedLoop:
     def _log_frame(self, f: InFlight, m: Measurement | None, res, arrived: bool = True) -> None:
         z = None if m is None else tuple(float(v) for v in m.z_W)
         nis = None if res is None or res.nis is None else float(res.nis)
+        tag = f.fault if f.fault is not None else FaultTag(round(f.t_arrival - f.frame.t, 9))
         self.frames.append(FrameLog(f.frame.t, m is not None, z, f.true_W, 1e3 * f.frame.detections.latency_s,
-                                    arrived, nis))
+                                    arrived, nis, False, tag.frozen, tag.false_kind, tag.latency_s, tag.spiked,
+                                    None if res is None else res.status))
 
     def decide(self, t: float) -> Decision:
         """Mission mode from the target estimate, then (landing) plan or re-plan."""
@@ -548,7 +610,13 @@ class ClosedLoop:
                                 q.rpy[0], q.rpy[1], q.rpy[2], ps.x, ps.y, self.tag_z, ps.theta, ps.v,
                                 float(np.linalg.norm(q.p_W - [ps.x, ps.y, self.tag_z])), self.err, *e,
                                 own.p_W[0], own.p_W[1], own.p_W[2], own.v_W[0], own.v_W[1], own.v_W[2],
-                                own.rpy[0], own.rpy[1], own.rpy[2], *self._nees(est)))
+                                own.rpy[0], own.rpy[1], own.rpy[2], *self._nees(est),
+                                *self._nav_sigma(own), int(own.gnss_ok)))
+
+    @staticmethod
+    def _nav_sigma(own: NavState) -> tuple[float, float, float]:
+        s = own.p_sigma_m
+        return (math.nan,) * 3 if s is None else (float(s[0]), float(s[1]), float(s[2]))
 
     def _nees(self, est) -> tuple[float, float]:
         """(7-state NEES, 3-D position NEES) of the EKF's estimate, scored where the filter
@@ -572,7 +640,10 @@ class ClosedLoop:
 
     def step_plant(self) -> None:
         """Advance the TRUE world by one physics step (command held, wind moved on)."""
-        self.q = _plant.step(self.q, self.cmd, self.dt, self.cfg.plant, self.wind.advance(self.dt))
+        wind_W = self.wind.advance(self.dt)
+        if self.gusts is not None:   # discrete gusts, at the middle of the held step
+            wind_W = wind_W + self.gusts.velocity_W(self.t + 0.5 * self.dt)
+        self.q = _plant.step(self.q, self.cmd, self.dt, self.cfg.plant, wind_W)
         self.ps = _motion.advance(self.cfg.scenario.platform.motion, self.ps, self.dt, substep=self.dt)  # exact arcs
         self.step_index += 1
 
@@ -606,4 +677,15 @@ class ClosedLoop:
         return LoopResult(self.status, td, t_end, wall_s, steady, tuple(self.rows), tuple(self.frames),
                           tuple(self.plans), tuple(self.events), tuple(self.mission.log), self.n_frames, self.n_det,
                           self.n_gated, tuple(self.detect_s), tuple(self.render_s), self.ekf.n_resets,
-                          tuple(self.video))
+                          tuple(self.video), self._fault_summary())
+
+    def _fault_summary(self) -> dict:
+        """What the faults did (counts of the camera faults, the outages' and gusts'
+        events) and the EKF's too-old measurements, for ``metrics.json``."""
+        nav_out = self.nav.outage
+        return {"enabled": list(self.cfg.faults.enabled_names), "measurements_too_old": self.n_too_old,
+                **(self.faults.counts() if self.faults is not None else {}),
+                "gnss_outages": [list(iv) for iv in nav_out.intervals] if nav_out is not None else [],
+                "gusts": [{"t0": g.t0, "duration_s": g.duration_s, "amplitude_mps": g.amplitude_mps,
+                           "direction_W": [float(v) for v in g.direction_W]}
+                          for g in (self.gusts.gusts if self.gusts is not None else ())]}

@@ -57,6 +57,7 @@ time-stamp errors do not cancel (an angle error e at range rho moves the tag by 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -64,6 +65,7 @@ import numpy as np
 
 from .. import frames
 from ..config import configclass, param
+from .faults import OutageDrift
 from .plant import QuadState
 
 __all__ = ["NAV_PRESETS", "NavigationConfig", "NavParams", "NavState", "NavigationSensor", "SmoothGaussMarkov",
@@ -151,7 +153,9 @@ class NavigationConfig:
 class NavState:
     """The flight software's estimate of the quadrotor at ``t`` [s]: body origin ``p_W`` (3,)
     [m] and velocity ``v_W`` (3,) [m/s] in W, attitude ``rpy`` (3,) [rad] (Z-Y-X), and the
-    gimbal's reported residual angles ``gimbal_roll``, ``gimbal_pitch`` [rad] relative to BP."""
+    gimbal's reported residual angles ``gimbal_roll``, ``gimbal_pitch`` [rad] relative to BP;
+    ``p_sigma_m`` (3,) [m] the position std the navigation reports of itself (the bias and
+    jitter stds; grown during a GNSS outage) and ``gnss_ok`` (False during an outage)."""
 
     t: float
     p_W: np.ndarray
@@ -159,6 +163,8 @@ class NavState:
     rpy: np.ndarray
     gimbal_roll: float
     gimbal_pitch: float
+    p_sigma_m: np.ndarray | None = None   # (3,) [m] the position 1-sigma the navigation reports (x, y, z)
+    gnss_ok: bool = True                  # False during a GNSS outage (the INS dead-reckons)
 
     @property
     def R_WB(self) -> np.ndarray:
@@ -216,11 +222,17 @@ class SmoothGaussMarkov:
 class NavigationSensor:
     """Truth + errors (module doc). ``measure(q, gimbal_roll, gimbal_pitch)`` at the plant's
     time ``q.t`` advances the error processes to it and returns the estimate; times must
-    not decrease. ``pos_bias`` is the position bias now (for scoring only)."""
+    not decrease. ``pos_bias`` is the position bias now (for scoring only). ``outage``: the
+    GNSS outages' dead-reckoning drift (:class:`alight.scenes.faults.OutageDrift`, with its
+    own generator), added to the estimate and to its reported sigma; None: no outage."""
 
-    def __init__(self, cfg: NavigationConfig, rng: np.random.Generator):
+    def __init__(self, cfg: NavigationConfig, rng: np.random.Generator, outage: OutageDrift | None = None):
         self.cfg = cfg
+        self.outage = outage
         self.p = p = cfg.params()
+        sig = np.hypot(np.asarray(p.pos_bias_sigma_m, dtype=float), np.asarray(p.pos_jitter_sigma_m, dtype=float))
+        sig.setflags(write=False)
+        self._p_sigma = sig
         self.rng = rng
         self._att_sigma = np.radians(np.asarray(p.att_bias_sigma_deg, dtype=float))
         self._att_white = np.radians(np.asarray(p.att_white_sigma_deg, dtype=float))
@@ -244,8 +256,19 @@ class NavigationSensor:
 
     def measure(self, q: QuadState, gimbal_roll: float, gimbal_pitch: float) -> NavState:
         """The estimate of the true state ``q`` (and the gimbal's true residual angles [rad])."""
+        nav = self._measure(q, gimbal_roll, gimbal_pitch)
+        if self.outage is None:
+            return nav
+        o = self.outage
+        o.advance(q.t)
+        sigma = np.hypot(self._p_sigma, o.sigma)
+        sigma.setflags(write=False)
+        return dataclasses.replace(nav, p_W=nav.p_W + o.e_p, v_W=nav.v_W + o.e_v, p_sigma_m=sigma,
+                                   gnss_ok=not o.in_outage)
+
+    def _measure(self, q: QuadState, gimbal_roll: float, gimbal_pitch: float) -> NavState:
         if self.perfect:   # no draws, no arithmetic: the estimate IS the truth, bit for bit
-            return NavState(q.t, q.p_W, q.v_W, q.rpy, gimbal_roll, gimbal_pitch)
+            return NavState(q.t, q.p_W, q.v_W, q.rpy, gimbal_roll, gimbal_pitch, self._p_sigma)
         if self._t is not None and q.t > self._t:
             dt = q.t - self._t
             self._bias.step(dt)
@@ -257,4 +280,5 @@ class NavigationSensor:
         v = q.v_W + self._bias.rate + self._jitter.rate + self.p.vel_sigma_mps * n[0:3]
         rpy = q.rpy + self.att_bias + self._att_white * n[3:6]
         rpy[2] = frames.wrap_angle(rpy[2])
-        return NavState(q.t, p, v, rpy, gimbal_roll + self._gimbal * n[6], gimbal_pitch + self._gimbal * n[7])
+        return NavState(q.t, p, v, rpy, gimbal_roll + self._gimbal * n[6], gimbal_pitch + self._gimbal * n[7],
+                        self._p_sigma)

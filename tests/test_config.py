@@ -37,7 +37,7 @@ def _violations(cls):
                 v = bad(m[key])
                 default = f.default if f.default is not dataclasses.MISSING else None
                 if isinstance(default, tuple):
-                    v = tuple(float(v) for _ in default)
+                    v = tuple(float(v) for _ in default) or (float(v),)   # an empty default: one element
                 elif isinstance(default, int) and not isinstance(default, bool) and float(v).is_integer():
                     v = int(v)
                 yield f.name, v
