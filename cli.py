@@ -447,8 +447,8 @@ def _add_campaign(sub) -> None:
                                    "Running the same command again flies only the trials not finished yet: "
                                    "`alight campaign --preset smoke --out campaigns/smoke`.")
     g = c.add_mutually_exclusive_group()
-    g.add_argument("--preset", help="built-in campaign (presets/campaign-*.toml): smoke, envelope, shadow-stress, "
-                                    "detector-ablation")
+    g.add_argument("--preset", help="built-in campaign (presets/campaign-*.toml; --list-presets names them): smoke, "
+                                    "envelope, shadow-stress, detector-ablation, faults")
     g.add_argument("--config", help="campaign TOML file (see presets/campaign-*.toml for the format)")
     _add_out_and_quiet(c, "campaign folder (default campaigns/<name>)")
     c.add_argument("--workers", type=int, default=None,

@@ -666,7 +666,13 @@ def _describe(land: LandConfig) -> dict:
             "detector_variant": land.variant if land.camera_mode == "rendered" else "geometric",
             "tag_pad": sc.tag.pad, "tag_print": sc.tag.print, "sensor_model": land.camera.sensor.model,
             "navigation": land.navigation.preset, "wind_mean_mps": float(np.linalg.norm(land.wind.mean_W)),
-            "target_estimate": land.target_estimate}
+            "target_estimate": land.target_estimate, "faults": "+".join(land.faults.enabled_names) or "none"}
+
+
+#: The fault counts of metrics.json (eval/land.py) that the tables carry (zero with faults off).
+FAULT_METRICS = ("frames_dropped", "frames_frozen", "latency_spikes", "latency_mean_s", "false_detections_injected",
+                 "false_detections_accepted", "measurements_too_old", "gnss_outage_s",
+                 "own_position_error_max_in_outage_m", "gusts")
 
 
 def _metric_columns(m: dict | None) -> dict:
@@ -689,7 +695,8 @@ def _metric_columns(m: dict | None) -> dict:
             "estimator_speed_rmse_mps": m.get("estimator_speed_rmse_mps"),
             "own_position_rmse_m": m.get("own_position_rmse_m"),
             "nees_mean": m.get("nees_mean"), "nees_pos_mean": m.get("nees_pos_mean"), "nis_mean": m.get("nis_mean"),
-            "plans": m.get("plans"), "plans_failed": m.get("plans_failed")}
+            "plans": m.get("plans"), "plans_failed": m.get("plans_failed"),
+            **{k: m.get(k) for k in FAULT_METRICS}}
 
 
 def trial_row(trial: Trial, metrics: dict | None, run: dict, error: dict | None) -> dict:

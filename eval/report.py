@@ -46,7 +46,9 @@ def wilson_interval(k: int, n: int, z: float = Z95) -> tuple[float, float]:
     den = 1.0 + z * z / n
     centre = (p + z * z / (2 * n)) / den
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # The interval holds p exactly; rounding alone can put 1.0 a hair above centre + half
+    # for k = n (or 0.0 below centre - half for k = 0).
+    return min(p, max(0.0, centre - half)), max(p, min(1.0, centre + half))
 
 
 def read_rows(campaign_dir) -> list[dict]:

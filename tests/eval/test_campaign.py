@@ -135,14 +135,14 @@ def test_presets_validate_and_expand(capsys):
     from alight.detector.pipeline import parse_variant
 
     assert main(["campaign", "--list-presets"]) == 0
-    assert capsys.readouterr().out.split() == ["detector-ablation", "envelope", "shadow-stress", "smoke"]
+    assert capsys.readouterr().out.split() == ["detector-ablation", "envelope", "faults", "shadow-stress", "smoke"]
     trials = {}
     for name in cp.list_presets():
         cfg, src = cp.load_campaign(name)
         trials[name] = cp.expand(cfg, src)
         assert all(t.config.render_threads == 1 for t in trials[name])
     assert {k: len(v) for k, v in trials.items()} == {"smoke": 9, "envelope": 384, "shadow-stress": 128,
-                                                        "detector-ablation": 48}
+                                                        "detector-ablation": 48, "faults": 900}
     env = trials["envelope"]
     for part, hi, profile in (("straight", 30.0, "straight"), ("circle-30m", 12.0, "circle")):
         ts = [t for t in env if t.part == part]
@@ -390,6 +390,13 @@ def test_wilson_interval_against_hand_computed_values():
     assert wilson_interval(0, 5) == pytest.approx((0.0, 0.43448), abs=2e-5)
     assert wilson_interval(5, 5) == pytest.approx((1 - 0.43448, 1.0), abs=2e-5)
     assert all(np.isnan(wilson_interval(0, 0)))
+    # the interval always holds the observed rate (a 5/5 cell once came out 1 - 1e-16 and
+    # crashed the report's error bars); all-success and all-failure end exactly at 1 and 0
+    for n in range(1, 301):
+        for k in range(n + 1):
+            lo, hi = wilson_interval(k, n)
+            assert 0.0 <= lo <= k / n <= hi <= 1.0, (k, n, lo, hi)
+        assert wilson_interval(n, n)[1] == 1.0 and wilson_interval(0, n)[0] == 0.0
 
 
 def test_the_report_is_self_contained_and_lists_the_failing_trials(smoke):
