@@ -9,6 +9,7 @@ exception is a bug: its traceback is shown and the exit status is 70.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -242,24 +243,29 @@ def _config_or_default(cls, path):
 
 
 def cmd_land(args) -> int:
-    from .eval.land import format_metrics, load_scenario, run_landing
+    from .runtime import interrupts_held
 
-    cfg = load_scenario(None if args.config else args.scenario, args.config)
-    from .config import replace_path
+    # A Ctrl-C during the imports and the config's loading is held, then answered with a
+    # run folder that says so (a KeyboardInterrupt inside an import would leave no folder,
+    # or surface as an ImportError).
+    with interrupts_held(raise_after=False) as held:
+        from .eval.land import format_metrics, load_scenario, run_landing, write_interrupted_start
 
-    for flag, key, value in (("--camera", "camera_mode", args.camera), ("--variant", "variant", args.variant),
-                             ("--seed", "seed", args.seed)):
-        if value is not None:
-            try:
-                cfg = replace_path(cfg, key, value)  # validated like the scenario file
-            except (ConfigError, ValueError) as e:
-                raise ConfigError(flag, str(e)) from e
-    out = args.out or f"runs/{cfg.name}"
+        cfg = _land_config(args, load_scenario)
+        out = args.out or f"runs/{cfg.name}"
     try:
-        m = run_landing(cfg, out, video=args.video, progress=not args.quiet)
+        if held:
+            write_interrupted_start(out, cfg)
+            raise KeyboardInterrupt
+        with _sigint_recorded() as got:
+            m = run_landing(cfg, out, video=args.video, progress=not args.quiet)
     except KeyboardInterrupt:
         print(f"interrupted: the partial run is in {out} (metrics.json says status 'interrupted')", file=sys.stderr)
         raise
+    if got:   # Python dropped it (it came while a finalizer ran): the flight went on to its end
+        print(f"note: Ctrl-C came while Python could not stop the flight; it completed and {out} holds its "
+              f"complete outputs", file=sys.stderr)
+        return 130
     print(format_metrics(m))
     video = [p.name for p in (Path(out) / "camera.mp4", Path(out) / "camera.png") if p.exists()]
     if args.video and not video:
@@ -267,6 +273,45 @@ def cmd_land(args) -> int:
     print(f"wrote {out}/metrics.json, trajectory.csv, detections.jsonl, top_view.png, altitude_distance.png, "
           f"estimate_vs_truth.png{''.join(', ' + v for v in video)}")
     return 0 if m["landed"] else 1
+
+
+@contextlib.contextmanager
+def _sigint_recorded():
+    """Ctrl-C raises KeyboardInterrupt as usual, and is also recorded: Python swallows a
+    KeyboardInterrupt raised inside a finalizer (``Exception ignored in ...``), and the
+    caller can then still answer the user's Ctrl-C."""
+    import signal
+    import threading
+
+    got: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield got
+        return
+
+    def handler(signum, frame):
+        got.append(signum)
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield got
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _land_config(args, load_scenario):
+    """The land config of ``alight land``'s flags (errors name the flag)."""
+    from .config import replace_path
+
+    cfg = load_scenario(None if args.config else args.scenario, args.config)
+    for flag, key, value in (("--camera", "camera_mode", args.camera), ("--variant", "variant", args.variant),
+                             ("--seed", "seed", args.seed)):
+        if value is not None:
+            try:
+                cfg = replace_path(cfg, key, value)  # validated like the scenario file
+            except (ConfigError, ValueError) as e:
+                raise ConfigError(flag, str(e)) from e
+    return cfg
 
 
 def cmd_campaign(args) -> int:

@@ -28,11 +28,11 @@ from pathlib import Path
 import numpy as np
 
 from .. import config as _config
-from ..runtime import atomic_path, atomic_savefig, atomic_write_text, is_interrupt
+from ..runtime import atomic_path, atomic_savefig, atomic_write_text, interrupts_held, is_interrupt
 from ..estimation.consistency import chi2_mean_band
 from .loop import ClosedLoop, LandConfig, LoopResult, RatesConfig
 
-__all__ = ["PRESET_PREFIX", "LandConfig", "RatesConfig", "load_scenario", "run_landing", "landing_metrics",
+__all__ = ["PRESET_PREFIX", "LandConfig", "RatesConfig", "load_scenario", "run_landing", "write_interrupted_start", "landing_metrics",
            "format_metrics"]
 
 PRESET_PREFIX = "land-"
@@ -63,15 +63,21 @@ def run_landing(cfg: LandConfig, out_dir, video: bool = False, progress: bool = 
     from tqdm import tqdm
 
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    with interrupts_held(raise_after=False) as held:   # the folder's first files are written whole
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(out / "config.toml", _config.dumps_toml(cfg))
+    if held:
+        write_interrupted_start(out, cfg)
+        raise KeyboardInterrupt
     bar = tqdm(total=cfg.max_time_s, unit="sim s", desc=f"land {cfg.name}", disable=not progress, file=sys.stderr,
                dynamic_ncols=True, bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} sim s [{elapsed}<{remaining}]")
-    atomic_write_text(out / "config.toml", _config.dumps_toml(cfg))
     try:
         try:
             loop = ClosedLoop(cfg, keep_video=video)
         except BaseException as e:  # noqa: BLE001 - the run folder is written, then it is raised again
             _write_failed_start(out, cfg, e)
+            if is_interrupt(e):   # an import cut by the Ctrl-C surfaces as ImportError & co.
+                raise KeyboardInterrupt from e
             raise
         wall0, error = time.perf_counter(), None
         try:
@@ -94,6 +100,16 @@ def run_landing(cfg: LandConfig, out_dir, video: bool = False, progress: bool = 
     if res.status == "interrupted":
         raise KeyboardInterrupt
     return metrics
+
+
+def write_interrupted_start(out_dir, cfg: LandConfig) -> None:
+    """The run folder of a flight interrupted before it started (``alight land`` holds a
+    Ctrl-C during its imports and the config's loading, then writes this):
+    ``config.toml`` and ``metrics.json`` with status ``interrupted``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "config.toml", _config.dumps_toml(cfg))
+    _write_failed_start(out, cfg, KeyboardInterrupt())
 
 
 def _write_failed_start(out: Path, cfg: LandConfig, e: BaseException) -> None:

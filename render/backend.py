@@ -12,14 +12,13 @@ one, alight falls back to the ``scalar_*`` variants with one clear warning. A
 
 from __future__ import annotations
 
-import contextlib
 import ctypes
 import glob
 import os
-import signal
-import threading
 import warnings
 from dataclasses import dataclass
+
+from ..runtime import interrupts_held
 
 _GOOD_LLVM = (19, 20, 18, 17)  # preferred first; 19 is the tested one
 
@@ -77,29 +76,6 @@ def choose_variant(preference: str = "auto", spectral: bool = False) -> VariantC
     return VariantChoice(f"scalar_{kind}", reason, llvm_path)
 
 
-@contextlib.contextmanager
-def _interrupt_deferred():
-    """Hold a Ctrl-C (SIGINT) until the block is done, then raise KeyboardInterrupt.
-
-    A KeyboardInterrupt raised while Python imports Dr.Jit's and Mitsuba's C extensions
-    leaves them half-initialised: measured, SIGINT 0-0.2 s into `alight land` gave
-    ``NameError: name '_drjit_ext' is not defined``, ``SystemError: <built-in function
-    __import__> returned a result with an exception set``, an abort (exit -6), or a lost
-    interrupt and a complete flight. Off the main thread (where signals cannot be set)
-    the block runs as is."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    caught = []
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-    if caught:
-        raise KeyboardInterrupt
-
-
 def load_mitsuba(preference: str = "auto", spectral: bool = False, threads: int | None = None):
     """Import Mitsuba with a working variant set; returns ``(mi, dr, VariantChoice)``.
 
@@ -113,7 +89,11 @@ def load_mitsuba(preference: str = "auto", spectral: bool = False, threads: int 
     if choice.variant.startswith("scalar") and "fallback" in choice.reason:
         if _choice is None or _choice.variant != choice.variant:
             warnings.warn(f"alight: rendering with the slow {choice.variant} variant: {choice.reason}", stacklevel=2)
-    with _interrupt_deferred():   # a Ctrl-C inside the C extensions' import breaks them for good
+    # A KeyboardInterrupt raised while Python imports Dr.Jit's and Mitsuba's C extensions
+    # leaves them half-initialised: measured, SIGINT 0-0.2 s into `alight land` gave
+    # NameError: _drjit_ext, SystemError from __import__, an abort (exit -6), or a lost
+    # interrupt and a complete flight. So a Ctrl-C is held until the import is done.
+    with interrupts_held():
         import drjit as dr
         import mitsuba as mi
 

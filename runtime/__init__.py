@@ -11,7 +11,9 @@ from __future__ import annotations
 import contextlib
 import os
 import re
+import signal
 import tempfile
+import threading
 from pathlib import Path
 
 #: Marks alight's temporary files: ``.<stem>.~tmp<8 random characters><suffix>``.
@@ -29,6 +31,28 @@ def is_interrupt(e: BaseException | None) -> bool:
         seen.add(id(e))
         e = e.__cause__ or e.__context__
     return False
+
+
+@contextlib.contextmanager
+def interrupts_held(raise_after: bool = True):
+    """Hold a Ctrl-C (SIGINT) until the block is done; yields a list that holds the
+    signal once one came. After the block: with ``raise_after`` a held Ctrl-C raises
+    KeyboardInterrupt, else the caller looks at the list (to write its outputs first).
+    For code that must not be cut: C extensions' imports (a KeyboardInterrupt inside
+    Dr.Jit's leaves it half-initialised for good), a run folder's first files. An
+    exception from the block propagates as is (and wins over a held Ctrl-C). Off the
+    main thread (where signals cannot be set) the block runs as is."""
+    caught: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield caught
+        return
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield caught
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if caught and raise_after:
+        raise KeyboardInterrupt
 
 
 def _atomic_target(path: Path, suffix: str):

@@ -8,6 +8,7 @@ import sys
 
 import pytest
 
+from alight.cli import main
 from alight.config import from_dict
 from alight.eval.land import LandConfig, load_scenario, run_landing
 
@@ -56,8 +57,6 @@ def test_short_rendered_run_lands(tmp_path):
 
 
 def test_bad_scenario_and_variant_named(tmp_path, capsys):
-    from alight.cli import main
-
     assert main(["land", "--scenario", "nope", "--out", str(tmp_path / "r")]) == 2
     assert "unknown scenario 'nope'" in capsys.readouterr().err
     with pytest.raises(ValueError, match="'windw'"):
@@ -99,6 +98,57 @@ def test_ctrl_c_leaves_a_valid_partial_run(tmp_path):
     assert m["status"] == "interrupted" and not m["landed"] and m["camera_frames"] > 0
     assert m["sim_time_s"] >= 1.0
     assert (out / "trajectory.csv").read_text().count("\n") > 1
+
+
+def test_ctrl_c_while_the_config_loads_leaves_a_run_folder_that_says_so(tmp_path, monkeypatch, capsys):
+    """A real SIGINT to this process while `alight land` imports and loads its config (the
+    part before the run folder exists): held, then answered with config.toml and
+    metrics.json status 'interrupted', exit 130; nothing flown."""
+    import os
+
+    from alight.eval import land as L
+
+    real = L.load_scenario
+
+    def load_then_ctrl_c(name, path):
+        cfg = real(name, path)
+        os.kill(os.getpid(), signal.SIGINT)   # delivered now, in the main thread
+        return cfg
+
+    monkeypatch.setattr(L, "load_scenario", load_then_ctrl_c)
+    out = tmp_path / "run"
+    assert main(["land", "--scenario", "fast-geometric", "--out", str(out), "--quiet"]) == 130
+    m = json.loads((out / "metrics.json").read_text())
+    assert (m["status"], m["landed"], m["camera_frames"], m["sim_time_s"]) == ("interrupted", False, 0, 0.0)
+    assert sorted(p.name for p in out.iterdir()) == ["config.toml", "metrics.json"]
+    assert "interrupted" in capsys.readouterr().err
+
+
+def test_a_ctrl_c_that_python_swallowed_still_exits_130(tmp_path, monkeypatch, capsys):
+    """Python drops a KeyboardInterrupt raised inside a finalizer ('Exception ignored
+    in ...'): the flight then completes, its outputs are whole, and the command still
+    answers the Ctrl-C with 130."""
+    import gc
+    import os
+
+    from alight.eval import land as L
+
+    real = L.run_landing
+
+    class CtrlCOnDel:
+        def __del__(self):
+            os.kill(os.getpid(), signal.SIGINT)
+
+    def run_with_a_swallowed_ctrl_c(*a, **kw):
+        CtrlCOnDel()   # collected at once: the KeyboardInterrupt is raised in __del__ and dropped
+        gc.collect()
+        return real(*a, **kw)
+
+    monkeypatch.setattr(L, "run_landing", run_with_a_swallowed_ctrl_c)
+    out = tmp_path / "run"
+    assert main(["land", "--scenario", "fast-geometric", "--out", str(out), "--quiet"]) == 130
+    assert json.loads((out / "metrics.json").read_text())["status"] == "touchdown"
+    assert "Ctrl-C came while Python could not stop the flight" in capsys.readouterr().err
 
 
 def test_an_error_inside_the_loop_writes_the_run_so_far_and_raises(tmp_path, monkeypatch):
