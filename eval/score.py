@@ -41,7 +41,7 @@ from ..detector.pipeline import DetectorConfig, TagDetector, parse_variant
 from ..render.imageio import read_exr, read_png
 from ..render.manifest import FrameRecord, delivered_of, delivered_text, read_dataset_meta, read_frames
 from ..render.sensor import IdealSensor, delivered_linear
-from ..runtime import atomic_savefig, atomic_write_text
+from ..runtime import atomic_savefig, atomic_write_text, remove_stale_temps
 from ..scenes import tags as _tags
 
 SHADOW_BINS = (0.0, 0.1, 0.3, 0.5, 0.7, 0.9, 1.0001)
@@ -431,6 +431,7 @@ def score(dataset_dir, variants: list[str], out_dir, cfg: ScoreConfig = ScoreCon
     n = len(recs)
     out = Path(out_dir) / ORACLE if cfg.input == ORACLE else Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    remove_stale_temps(out)   # half-written files of a killed run
     settings = {"dataset": str(Path(dataset_dir).resolve()), "dataset_config": meta["config"],
                 "score_config": _config.to_dict(cfg), "input": cfg.input, "delivered": delivered,
                 "manifest_sha256": _sha256(Path(dataset_dir) / "frames.jsonl"), "software": _software()}

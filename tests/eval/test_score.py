@@ -1,6 +1,7 @@
 """`alight score` and `alight detect` end to end on a tiny rendered dataset."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -323,3 +324,18 @@ def test_scores_are_reused_only_for_the_same_manifest_and_software(dataset, tmp_
     monkeypatch.setattr(S, "_software", lambda: {"alight": "99.0"})
     score(ds, ["gray"], tmp_path / "s", progress=False)
     assert runs == ["gray", "gray", "gray"]                  # other software: rescored
+
+
+def test_a_rerun_removes_the_temp_files_a_killed_run_left(dataset, tmp_path):
+    """A SIGKILL skips the temp-then-rename clean-up; the next run removes alight's temps
+    (and only them) and ends with exactly the files of a clean run."""
+    out = tmp_path / "s"
+    score(dataset, ["gray"], out, progress=False)
+    clean = sorted(p.relative_to(out) for p in out.rglob("*"))
+    stale = [out / ".gray.~tmpAbC123xy.tmp", out / "plots" / ".recall.~tmpZZ99zz00.png"]
+    for p in stale:
+        p.parent.mkdir(exist_ok=True)
+        p.write_bytes(b"half")
+    (out / "notes.txt").write_text("mine")   # not alight's: kept
+    score(dataset, ["gray"], out, progress=False)
+    assert sorted(p.relative_to(out) for p in out.rglob("*")) == sorted(clean + [Path("notes.txt")])
