@@ -31,8 +31,12 @@ process, which :func:`worker_cache` assumes) and those variables.
 
 from __future__ import annotations
 
+import _thread
+import contextlib
 import os
 import pickle
+import signal
+import threading
 import time
 import traceback
 from dataclasses import dataclass
@@ -190,14 +194,55 @@ def run_tasks(tasks: Iterable[Task], cfg: ExecutorConfig, on_outcome: Callable[[
     packed = [(t.key, _pack(t), getattr(t.fn, "__name__", "task")) for t in tasks]
     if not packed:
         return
-    if cfg.in_process:
-        _run_in_process(packed, on_outcome, progress)
-        return
-    from ._dask import dask_client, run_on_client
+    with _ctrl_c_not_lost() as seen:
+        try:
+            if cfg.in_process:
+                _run_in_process(packed, on_outcome, progress)
+                return
+            from ._dask import dask_client, run_on_client
 
-    with dask_client(cfg.scheduler, cfg.scheduler_file, local_workers(cfg), _thread_env(cfg.threads_per_worker),
-                     cfg.retries) as (client, local):
-        run_on_client(client, _call, packed, TaskOutcome, on_outcome, progress, cancel=not local)
+            with dask_client(cfg.scheduler, cfg.scheduler_file, local_workers(cfg),
+                             _thread_env(cfg.threads_per_worker), cfg.retries) as (client, local):
+                try:
+                    run_on_client(client, _call, packed, TaskOutcome, on_outcome, progress, cancel=not local)
+                except BaseException:
+                    seen.set()   # before the cluster's clean-up: no more re-raising from here on
+                    raise
+        except BaseException:
+            seen.set()
+            raise
+
+
+@contextlib.contextmanager
+def _ctrl_c_not_lost(every_s: float = 1.0):
+    """Ctrl-C raises KeyboardInterrupt as usual; if this process has not acted on it
+    ``every_s`` later (Python drops a KeyboardInterrupt raised inside a finalizer, and a
+    dask client runs many), it is raised in the main thread again, until the caller sets
+    the yielded event (it saw an exception). Off the main thread: nothing is changed."""
+    seen = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield seen
+        return
+
+    watching: list[threading.Thread] = []
+
+    def again() -> None:
+        while not seen.wait(every_s):
+            if not seen.is_set():
+                _thread.interrupt_main()   # calls handler() in the main thread, as a Ctrl-C does
+
+    def handler(signum, frame):
+        if not watching and not seen.is_set():
+            watching.append(threading.Thread(target=again, daemon=True, name="alight-ctrl-c"))
+            watching[0].start()
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield seen
+    finally:
+        seen.set()
+        signal.signal(signal.SIGINT, previous)
 
 
 def _thread_env(n: int) -> dict[str, str]:

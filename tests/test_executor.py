@@ -220,3 +220,39 @@ def test_ctrl_c_cancels_closes_the_cluster_and_raises(importable, tmp_path):
     assert sorted(p.name for p in work.iterdir()) == [started[0].name]
     assert list(tmp.iterdir()) == []
     assert "Traceback" not in err, err
+
+
+_SWALLOWED_SCRIPT = """
+import gc, os, signal, sys
+from alight.runtime.executor import ExecutorConfig, Task, run_tasks
+from tests.test_executor import started_then_wait
+
+class CtrlCOnDel:
+    def __del__(self):
+        os.kill(os.getpid(), signal.SIGINT)   # raised inside a finalizer: Python drops it
+
+def on_outcome(o):
+    print(o.key, flush=True)
+    if o.key == "first":
+        CtrlCOnDel()
+        gc.collect()
+
+try:
+    run_tasks([Task("first", str, (1,)), Task("block", started_then_wait, (sys.argv[1],))],
+              ExecutorConfig(workers=int(sys.argv[2])), on_outcome)
+except KeyboardInterrupt:
+    print("INTERRUPTED", flush=True)
+    sys.exit(130)
+print("FINISHED")
+"""
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_ctrl_c_python_dropped_is_raised_again(importable, tmp_path, workers):
+    """A Ctrl-C that arrives while a finalizer runs is dropped by Python ('Exception
+    ignored in ...'); the executor raises it again a second later, so the run still stops
+    (the blocking task would otherwise wait 120 s for its go file)."""
+    proc = subprocess.run([sys.executable, "-c", _SWALLOWED_SCRIPT, str(tmp_path), str(workers)],
+                          capture_output=True, text=True, timeout=90)
+    assert proc.returncode == 130 and "INTERRUPTED" in proc.stdout, (proc.stdout, proc.stderr[-2000:])
+    assert "Exception ignored" in proc.stderr   # the first KeyboardInterrupt was indeed dropped
