@@ -640,7 +640,7 @@ class ClosedLoop:
 
     def step_plant(self) -> None:
         """Advance the TRUE world by one physics step (command held, wind moved on)."""
-        wind_W = self.wind.advance(self.dt)
+        wind_W = self.wind.advance(self.dt, self.q.v_W)
         if self.gusts is not None:   # discrete gusts, at the middle of the held step
             wind_W = wind_W + self.gusts.velocity_W(self.t + 0.5 * self.dt)
         self.q = _plant.step(self.q, self.cmd, self.dt, self.cfg.plant, wind_W)

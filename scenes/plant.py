@@ -36,7 +36,8 @@ Wind
     Mean wind plus a first-order Gauss-Markov gust per axis,
     ``g' = -g / tau + sigma sqrt(2 / tau) n(t)``, discretised exactly
     (:func:`gust_step`: ``g+ = g e^{-dt/tau} + sigma sqrt(1 - e^{-2 dt/tau}) N(0, 1)``),
-    so the gust's stationary std is ``sigma`` at any step.
+    so the gust's stationary std is ``sigma`` at any step; optionally Dryden turbulence
+    (``wind.dryden``, :mod:`alight.scenes.turbulence`) at the vehicle's airspeed.
 
 Gimbal
     A two-axis roll/pitch gimbal keeps the camera looking down: joint angles
@@ -70,6 +71,7 @@ from .. import frames
 from ..config import configclass, param
 from . import quadrotor as _quad
 from .motion import PlatformState
+from .turbulence import DrydenConfig, DrydenTurbulence
 
 __all__ = [
     "PlantConfig",
@@ -126,12 +128,13 @@ class PlantConfig:
 
 @configclass
 class WindConfig:
-    """Mean wind and Gauss-Markov gusts (zero by default: calm)."""
+    """Mean wind, Gauss-Markov gusts and Dryden turbulence (zero by default: calm)."""
 
     mean_W: tuple[float, float, float] = param((0.0, 0.0, 0.0), ge=-50.0, le=50.0, doc="[m/s] mean wind velocity in W")
     gust_sigma: tuple[float, float, float] = param((0.0, 0.0, 0.0), ge=0.0, le=30.0,
                                                    doc="[m/s] stationary gust std per W axis")
     gust_tau: float = param(2.0, gt=0.0, le=600.0, doc="[s] gust correlation time (chosen)")
+    dryden: DrydenConfig = field(default_factory=DrydenConfig)
 
 
 @configclass
@@ -338,13 +341,21 @@ class Wind:
         self.cfg = cfg
         self._rng = rng
         self.gust_W = np.asarray(cfg.gust_sigma, dtype=float) * rng.standard_normal(3)
+        # Dryden turbulence from its own child stream (the gusts' draws stay as they were)
+        self.dryden = (DrydenTurbulence(cfg.dryden, cfg.mean_W, rng.spawn(1)[0]) if cfg.dryden.enabled else None)
+        self.turbulence_W = np.zeros(3)
 
     @property
     def velocity_W(self) -> np.ndarray:
-        return np.asarray(self.cfg.mean_W, dtype=float) + self.gust_W
+        return np.asarray(self.cfg.mean_W, dtype=float) + self.gust_W + self.turbulence_W
 
-    def advance(self, dt: float) -> np.ndarray:
+    def advance(self, dt: float, v_W=None) -> np.ndarray:
+        """The wind to hold over the next ``dt`` [s]; ``v_W``: the vehicle's ground velocity
+        (its airspeed sets the Dryden time scales; ignored without Dryden)."""
         self.gust_W = gust_step(self.gust_W, dt, self.cfg, self._rng)
+        if self.dryden is not None:
+            air = np.zeros(3) if v_W is None else np.asarray(v_W, dtype=float) - self.cfg.mean_W
+            self.turbulence_W = self.dryden.advance(dt, float(np.linalg.norm(air)))
         return self.velocity_W
 
 
