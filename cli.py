@@ -280,23 +280,16 @@ def _sigint_recorded():
     """Ctrl-C raises KeyboardInterrupt as usual, and is also recorded: Python swallows a
     KeyboardInterrupt raised inside a finalizer (``Exception ignored in ...``), and the
     caller can then still answer the user's Ctrl-C."""
-    import signal
-    import threading
+    from .runtime import sigint_handler
 
     got: list[int] = []
-    if threading.current_thread() is not threading.main_thread():
-        yield got
-        return
 
     def handler(signum, frame):
         got.append(signum)
         raise KeyboardInterrupt
 
-    previous = signal.signal(signal.SIGINT, handler)
-    try:
+    with sigint_handler(handler):
         yield got
-    finally:
-        signal.signal(signal.SIGINT, previous)
 
 
 def _land_config(args, load_scenario):

@@ -34,6 +34,21 @@ def is_interrupt(e: BaseException | None) -> bool:
 
 
 @contextlib.contextmanager
+def sigint_handler(handler):
+    """``handler(signum, frame)`` answers Ctrl-C (SIGINT) during the block, then the
+    previous handler is back. Off the main thread (where signals cannot be set) nothing
+    changes. Yields whether it was installed."""
+    if threading.current_thread() is not threading.main_thread():
+        yield False
+        return
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield True
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@contextlib.contextmanager
 def interrupts_held(raise_after: bool = True):
     """Hold a Ctrl-C (SIGINT) until the block is done; yields a list that holds the
     signal once one came. After the block: with ``raise_after`` a held Ctrl-C raises
@@ -43,14 +58,8 @@ def interrupts_held(raise_after: bool = True):
     exception from the block propagates as is (and wins over a held Ctrl-C). Off the
     main thread (where signals cannot be set) the block runs as is."""
     caught: list[int] = []
-    if threading.current_thread() is not threading.main_thread():
+    with sigint_handler(lambda signum, frame: caught.append(signum)):
         yield caught
-        return
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
-    try:
-        yield caught
-    finally:
-        signal.signal(signal.SIGINT, previous)
     if caught and raise_after:
         raise KeyboardInterrupt
 

@@ -35,14 +35,13 @@ import _thread
 import contextlib
 import os
 import pickle
-import signal
 import threading
 import time
 import traceback
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable
 
-from . import is_interrupt
+from . import is_interrupt, sigint_handler
 
 #: alight's own "threads per worker process" variable, set in every LocalCluster worker.
 THREADS_ENV = "ALIGHT_THREADS_PER_WORKER"
@@ -194,23 +193,19 @@ def run_tasks(tasks: Iterable[Task], cfg: ExecutorConfig, on_outcome: Callable[[
     packed = [(t.key, _pack(t), getattr(t.fn, "__name__", "task")) for t in tasks]
     if not packed:
         return
-    with _ctrl_c_not_lost() as seen:
-        try:
-            if cfg.in_process:
-                _run_in_process(packed, on_outcome, progress)
-                return
-            from ._dask import dask_client, run_on_client
+    with _ctrl_c_not_lost() as answered:   # (it is set on leaving the block too)
+        if cfg.in_process:
+            _run_in_process(packed, on_outcome, progress)
+            return
+        from ._dask import dask_client, run_on_client
 
-            with dask_client(cfg.scheduler, cfg.scheduler_file, local_workers(cfg),
-                             _thread_env(cfg.threads_per_worker), cfg.retries) as (client, local):
-                try:
-                    run_on_client(client, _call, packed, TaskOutcome, on_outcome, progress, cancel=not local)
-                except BaseException:
-                    seen.set()   # before the cluster's clean-up: no more re-raising from here on
-                    raise
-        except BaseException:
-            seen.set()
-            raise
+        with dask_client(cfg.scheduler, cfg.scheduler_file, local_workers(cfg),
+                         _thread_env(cfg.threads_per_worker), cfg.retries) as (client, local):
+            try:
+                run_on_client(client, _call, packed, TaskOutcome, on_outcome, progress, cancel=not local)
+            except BaseException:
+                answered.set()   # before the cluster's clean-up: no more re-raising from here on
+                raise
 
 
 @contextlib.contextmanager
@@ -218,31 +213,27 @@ def _ctrl_c_not_lost(every_s: float = 1.0):
     """Ctrl-C raises KeyboardInterrupt as usual; if this process has not acted on it
     ``every_s`` later (Python drops a KeyboardInterrupt raised inside a finalizer, and a
     dask client runs many), it is raised in the main thread again, until the caller sets
-    the yielded event (it saw an exception). Off the main thread: nothing is changed."""
-    seen = threading.Event()
-    if threading.current_thread() is not threading.main_thread():
-        yield seen
-        return
-
+    the yielded event (it saw an exception), and no later than the block's end. Off the
+    main thread: nothing is changed."""
+    answered = threading.Event()
     watching: list[threading.Thread] = []
 
     def again() -> None:
-        while not seen.wait(every_s):
-            if not seen.is_set():
+        while not answered.wait(every_s):
+            if not answered.is_set():
                 _thread.interrupt_main()   # calls handler() in the main thread, as a Ctrl-C does
 
     def handler(signum, frame):
-        if not watching and not seen.is_set():
+        if not watching and not answered.is_set():
             watching.append(threading.Thread(target=again, daemon=True, name="alight-ctrl-c"))
             watching[0].start()
         raise KeyboardInterrupt
 
-    previous = signal.signal(signal.SIGINT, handler)
     try:
-        yield seen
+        with sigint_handler(handler):
+            yield answered
     finally:
-        seen.set()
-        signal.signal(signal.SIGINT, previous)
+        answered.set()
 
 
 def _thread_env(n: int) -> dict[str, str]:
