@@ -66,8 +66,8 @@ def run_landing(cfg: LandConfig, out_dir, video: bool = False, progress: bool = 
     with interrupts_held(raise_after=False) as held:   # the folder's first files are written whole
         out.mkdir(parents=True, exist_ok=True)
         atomic_write_text(out / "config.toml", _config.dumps_toml(cfg))
-    if held:
-        write_interrupted_start(out, cfg)
+    if held:   # config.toml is there: the metrics say the run was stopped before it started
+        _write_failed_start(out, cfg, KeyboardInterrupt())
         raise KeyboardInterrupt
     bar = tqdm(total=cfg.max_time_s, unit="sim s", desc=f"land {cfg.name}", disable=not progress, file=sys.stderr,
                dynamic_ncols=True, bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} sim s [{elapsed}<{remaining}]")
