@@ -91,7 +91,7 @@ def _discretise(T: float, transverse: bool, sigma: float, dt: float):
     Qd = 0.5 * (Qd + Qd.T)
     P = solve_discrete_lyapunov(Ad, Qd)
     C = C * (sigma / math.sqrt((C @ P @ C.T).item()))
-    return Ad, np.linalg.cholesky(Qd + 1e-300 * np.eye(n)), C, P
+    return Ad, np.linalg.cholesky(Qd), C, P
 
 
 class DrydenTurbulence:
@@ -105,7 +105,8 @@ class DrydenTurbulence:
         heading = math.atan2(m[1], m[0]) if math.hypot(m[0], m[1]) > 1e-9 else 0.0
         c, s = math.cos(heading), math.sin(heading)
         self.R_WT = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])   # columns: u, v, w axes in W
-        self._key = None
+        self._key = None   # (airspeed step, dt) of the models in self._m
+        self._m: list = []
         self._x: list[np.ndarray] | None = None
 
     def _models(self, V: float, dt: float):
@@ -122,7 +123,7 @@ class DrydenTurbulence:
         V = max(float(airspeed_mps), self.cfg.airspeed_min_mps)
         models = self._models(V, dt)
         if self._x is None:   # the stationary distribution
-            self._x = [np.linalg.cholesky(P + 1e-300 * np.eye(len(P))) @ self._rng.standard_normal(len(P))
+            self._x = [np.linalg.cholesky(P) @ self._rng.standard_normal(len(P))
                        for _, _, _, P in models]
         else:
             self._x = [Ad @ x + L @ self._rng.standard_normal(len(x)) for (Ad, L, _, _), x in zip(models, self._x)]
