@@ -306,13 +306,20 @@ def test_a_raising_trial_is_recorded_and_the_campaign_completes(tmp_path, monkey
     assert not (out / "trials" / bad["key"] / "error.json").exists()
 
 
-def test_kill_9_of_the_client_then_rerun_flies_only_the_unfinished(tmp_path):
-    cfg, src = _geometric(tmp_path, seeds=6)
+def _reference_and_command(tmp_path: Path, seeds: int, workers: int, out_name: str):
+    """A geometric campaign flown once in this process (the reference table), and the CLI
+    command that flies it again into ``tmp_path / out_name``."""
+    cfg, src = _geometric(tmp_path, seeds=seeds)
     ref = tmp_path / "reference"
     cp.run_campaign(cfg, ref, ExecutorConfig(workers=1), source=src, progress=False, report=False)
-    out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "alight.cli", "campaign", "--config", str(src), "--out", str(out), "--workers", "1",
-           "--quiet", "--no-report"]
+    out = tmp_path / out_name
+    cmd = [sys.executable, "-m", "alight.cli", "campaign", "--config", str(src), "--out", str(out), "--workers",
+           str(workers), "--quiet", "--no-report"]
+    return cfg, src, ref, out, cmd
+
+
+def test_kill_9_of_the_client_then_rerun_flies_only_the_unfinished(tmp_path):
+    cfg, src, ref, out, cmd = _reference_and_command(tmp_path, seeds=6, workers=1, out_name="killed")
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
     while time.time() < deadline and proc.poll() is None and len(list(out.glob("trials/*/metrics.json"))) < 2:
@@ -493,12 +500,7 @@ def test_kill_9_of_a_worker_midway_the_campaign_completes_with_the_same_table(tm
     """`alight campaign --workers 2` (its own LocalCluster): kill -9 the worker process
     that finished the first trial while the others fly; its trial in flight is flown
     again elsewhere (or by its restarted worker) and the table is the uninterrupted one."""
-    cfg, src = _geometric(tmp_path, seeds=8)
-    ref = tmp_path / "reference"
-    cp.run_campaign(cfg, ref, ExecutorConfig(workers=1), source=src, progress=False, report=False)
-    out = tmp_path / "killed-worker"
-    cmd = [sys.executable, "-m", "alight.cli", "campaign", "--config", str(src), "--out", str(out), "--workers", "2",
-           "--quiet", "--no-report"]
+    _, _, ref, out, cmd = _reference_and_command(tmp_path, seeds=8, workers=2, out_name="killed-worker")
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.time() + 180
