@@ -49,15 +49,23 @@ class LandingConfig:
     """Landing-controller settings (chosen here; the paper gives no numbers)."""
 
     position: PositionControllerConfig = field(default_factory=PositionControllerConfig)
-    max_tilt_deg: float = param(60.0, gt=0.0, lt=90.0,
-                                doc="[deg] tilt limit while landing: the plan's 60 deg pitch bound, so the "
-                                    "feed-forward is never cut")
+    max_tilt_deg: float = param(35.0, gt=0.0, lt=90.0,
+                                doc="[deg] tilt limit while landing: the plan's pitch bound (the M100's 35 deg), "
+                                    "so the feed-forward is never cut")
     end_height: float = param(0.0, ge=-1.0, le=10.0,
                               doc="[m] planned end height of the body origin above the deck top: 0 aims the "
                                   "body at the deck, so the gear (0.2 m below it) touches shortly before the "
                                   "plan ends, while still descending slowly")
     final_descent_speed: float = param(0.3, gt=0.0, le=2.0,
                                        doc="[m/s] descent relative to the deck after the plan ends")
+    contact_thrust: str = param("cut", choices=("cut", "idle"),
+                                doc="on contact (the autopilot's landing detection): cut the motors, or idle them "
+                                    "at idle_thrust of hover (keeps some attitude authority while settling)")
+    idle_thrust: float = param(0.1, ge=0.0, lt=1.0, doc="idle thrust as a fraction of hover (chosen)")
+
+    def contact_thrust_accel(self, g: float) -> float:
+        """Thrust acceleration [m/s^2] commanded on contact."""
+        return 0.0 if self.contact_thrust == "cut" else self.idle_thrust * g
 
 
 @dataclass(frozen=True, eq=False)

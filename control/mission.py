@@ -6,15 +6,23 @@ Modes
     ``track``     follow the target (PID); after ``tracking_time_s`` (authors: 5 s)
                   in this mode, with the estimate available and the tracking error
                   at most ``land_start_error_m``, start landing.
-    ``land``      follow the landing plan; a tracking error above
-                  ``abort_error_m`` aborts and goes around (back to ``track``, which
-                  climbs to the tracking height and restarts its timer).
+    ``land``      follow the landing plan. It is aborted, and the vehicle goes
+                  around, when the landing error exceeds ``abort_error_m`` or the
+                  tag has not been seen for ``go_around_unseen_s`` (shorter than
+                  the lost timeout: the visibility degrades near the deck first).
+    ``go-around`` climb to ``go_around_height_m`` above the deck over the target
+                  estimate; once there with the tag seen again (re-acquired),
+                  ``track`` (its timer restarts) and try again; not re-acquired
+                  within ``go_around_timeout_s`` (the lost timeout and a dropped estimate
+                  do not end it: it climbs over where the target should be): ``recover``. After
+                  ``max_landing_attempts`` landings the mission keeps tracking and
+                  lands no more (``attempts`` counts them).
     ``recover``   climb to ``recovery_altitude_m`` above the (last known) deck, then
                   search again (``discover``).
     ``touchdown`` contact reported (terminal; success or failure is the plant's
                   classification).
 
-    From ``track`` or ``land`` the target is lost after ``lost_timeout_s``
+    From ``track``, ``land`` or ``go-around`` the target is lost after ``lost_timeout_s``
     (authors: 1 s) without a detection, or when the estimate is dropped, and the
     mission recovers. A touchdown flag ends any airborne mode.
 
@@ -35,7 +43,7 @@ from ..config import configclass, param
 
 __all__ = ["MODES", "MissionConfig", "MissionInput", "MissionState", "Transition", "mission_step", "Mission"]
 
-MODES = ("discover", "track", "land", "recover", "touchdown")
+MODES = ("discover", "track", "land", "go-around", "recover", "touchdown")
 _EPS = 1e-9   # [s] timer comparisons tolerate float time stamps (1.55 + 1.0 != 2.55 in binary)
 
 
@@ -55,6 +63,17 @@ class MissionConfig:
     abort_error_m: float = param(1.0, gt=0.0,
                                  doc="[m] landing error above this aborts and goes around (chosen: the 1 m "
                                      "trajectory threshold of the authors' landing controller)")
+    go_around_unseen_s: float = param(0.5, gt=0.0, le=60.0,
+                                      doc="[s] no detection this long while landing: go around (chosen: 10 frames "
+                                          "at 20 Hz; below lost_timeout_s)")
+    go_around_height_m: float = param(3.0, gt=0.0, le=100.0,
+                                      doc="[m] climb to this height above the deck before trying again (chosen: the "
+                                          "tracking height)")
+    go_around_timeout_s: float = param(5.0, gt=0.0, le=600.0,
+                                       doc="[s] not re-acquired this long after a go-around began: recover "
+                                           "(chosen; the lost timeout and a dropped estimate do not end a go-around)")
+    max_landing_attempts: int = param(3, ge=1, le=100, doc="landing attempts before the mission stops trying "
+                                                            "(chosen)")
     recovery_altitude_m: float = param(6.0, gt=0.0, le=200.0,
                                        doc="[m] climb to this height above the deck to search again (chosen)")
     altitude_tol_m: float = param(0.3, gt=0.0, doc="[m] recovery altitude counts as reached within this")
@@ -78,13 +97,15 @@ class MissionInput:
 
 @dataclass(frozen=True)
 class MissionState:
-    """Mode, when it was entered [s], and the current detection run: its start
-    ``seen_since`` and the last detection ``last_seen`` [s] (None: none yet)."""
+    """Mode, when it was entered [s], the current detection run: its start
+    ``seen_since`` and the last detection ``last_seen`` [s] (None: none yet), and the
+    landing ``attempts`` started so far."""
 
     mode: str = "discover"
     mode_since: float = 0.0
     seen_since: float | None = None
     last_seen: float | None = None
+    attempts: int = 0
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -128,28 +149,52 @@ def mission_step(state: MissionState, inp: MissionInput,
         if run >= cfg.discovery_time_s - _EPS and inp.estimate_ok:
             return _enter(s, "track", t), f"target seen continuously for {run:.2f} s (>= {cfg.discovery_time_s:.2f} s)"
         return s, ""
-    if mode in ("track", "land"):
+    if mode in ("track", "land", "go-around"):
         unseen = math.inf if last_seen is None else t - last_seen
-        if unseen > cfg.lost_timeout_s + _EPS:
+        if unseen > cfg.lost_timeout_s + _EPS and mode != "go-around":   # (a go-around has its own timeout)
             return _enter(s, "recover", t), (f"target lost: no detection for {unseen:.2f} s "
                                              f"(> {cfg.lost_timeout_s:.2f} s) in {mode}")
-        if not inp.estimate_ok:
+        if not inp.estimate_ok and mode != "go-around":
             return _enter(s, "recover", t), f"target estimate dropped in {mode}"
-        err = inp.position_error
-        if mode == "track":
-            tracked = t - s.mode_since
-            if tracked >= cfg.tracking_time_s - _EPS:
-                if math.isfinite(err) and err <= cfg.land_start_error_m:
-                    return _enter(s, "land", t), (f"tracked for {tracked:.2f} s (>= {cfg.tracking_time_s:.2f} s), "
-                                                  f"error {err:.2f} m <= {cfg.land_start_error_m:.2f} m")
-            return s, ""
-        if math.isfinite(err) and err > cfg.abort_error_m:
-            return _enter(s, "track", t), f"abort landing: error {err:.2f} m > {cfg.abort_error_m:.2f} m, go around"
-        return s, ""
+        return {"track": _track_step, "land": _land_step, "go-around": _go_around_step}[mode](s, inp, cfg, unseen)
     # recover
     if math.isfinite(inp.altitude) and inp.altitude >= cfg.recovery_altitude_m - cfg.altitude_tol_m:
         return _enter(s, "discover", t), (f"recovery altitude reached ({inp.altitude:.2f} m >= "
                                           f"{cfg.recovery_altitude_m - cfg.altitude_tol_m:.2f} m), searching")
+    return s, ""
+
+
+def _track_step(s: MissionState, inp: MissionInput, cfg: MissionConfig, unseen: float) -> tuple[MissionState, str]:
+    t, err = float(inp.t), inp.position_error
+    tracked = t - s.mode_since
+    if tracked >= cfg.tracking_time_s - _EPS and s.attempts < cfg.max_landing_attempts:
+        if math.isfinite(err) and err <= cfg.land_start_error_m:
+            return replace(_enter(s, "land", t), attempts=s.attempts + 1), (
+                f"tracked for {tracked:.2f} s (>= {cfg.tracking_time_s:.2f} s), error {err:.2f} m <= "
+                f"{cfg.land_start_error_m:.2f} m; landing attempt {s.attempts + 1} of {cfg.max_landing_attempts}")
+    return s, ""
+
+
+def _land_step(s: MissionState, inp: MissionInput, cfg: MissionConfig, unseen: float) -> tuple[MissionState, str]:
+    t, err = float(inp.t), inp.position_error
+    if math.isfinite(err) and err > cfg.abort_error_m:
+        return _enter(s, "go-around", t), f"abort landing: error {err:.2f} m > {cfg.abort_error_m:.2f} m, go around"
+    if unseen > cfg.go_around_unseen_s + _EPS:
+        return _enter(s, "go-around", t), (f"abort landing: tag unseen for {unseen:.2f} s "
+                                           f"(> {cfg.go_around_unseen_s:.2f} s), go around")
+    return s, ""
+
+
+def _go_around_step(s: MissionState, inp: MissionInput, cfg: MissionConfig,
+                    unseen: float) -> tuple[MissionState, str]:
+    t = float(inp.t)
+    high = math.isfinite(inp.altitude) and inp.altitude >= cfg.go_around_height_m - cfg.altitude_tol_m
+    if high and unseen <= cfg.detection_gap_s + _EPS and inp.estimate_ok:
+        return _enter(s, "track", t), (f"re-acquired at {inp.altitude:.2f} m after the go-around "
+                                       f"({s.attempts} of {cfg.max_landing_attempts} attempts used)")
+    if t - s.mode_since > cfg.go_around_timeout_s + _EPS:
+        return _enter(s, "recover", t), (f"not re-acquired within {cfg.go_around_timeout_s:.1f} s of the "
+                                         f"go-around (unseen for {unseen:.2f} s)")
     return s, ""
 
 

@@ -22,7 +22,7 @@ Position controller (:class:`PositionController`, thin state around the PID)
     not the feed-forward), x and y sharing the horizontal gains and z its
     own. :func:`attitude_from_acceleration` turns an acceleration into the plant's
     :class:`~alight.control.command.AttitudeCommand`: thrust vector ``t = a + g e_z +
-    D v`` (gravity and the known linear drag compensated), thrust along the body z
+    D(v) v`` (gravity and the identified drag compensated), thrust along the body z
     axis, yaw from the target's heading (the geometry of
     :func:`alight.scenes.quadrotor.thrust_attitude`, which the datasets' approach
     attitudes use too), with the tilt and thrust limited.
@@ -31,7 +31,7 @@ Gains are chosen and tuned here (the paper gives no numbers), the same on every
 axis: ``kp = 3, kd = 3, ki = 1`` places the poles of ``s^3 + kd s^2 + kp s + ki``
 near the triple pole at -1 rad/s (with the plant's 0.1 s attitude lag: -5.4,
 -3.1, -0.75 +- 0.2j), integral separation ``i_band = 0.6 m`` (so a transient does
-not wind up, while a 3 m/s crosswind's 1.5 m/s^2 drag, 0.5 m of P error, is still
+not wind up, while a 3 m/s crosswind's ~0.4 m/s^2 drag (1.5 with the old linear 0.5), is still
 integrated away), ``|ki I| <= 3 m/s^2``, correction limits +-8 m/s^2 horizontally
 and -6..+8 m/s^2 vertically. Tuned on a 5 m/s target from a 1.2 m initial error:
 0.11 m after 5 s, 2 cm after 8 s, < 1 mm after 13 s, with or without a 3 m/s
@@ -230,11 +230,15 @@ class PositionControllerConfig:
     xy: HorizontalGains = field(default_factory=HorizontalGains)
     z: VerticalGains = field(default_factory=VerticalGains)
     g: float = param(9.81, gt=0.0, doc="[m/s^2] gravity")
-    drag_xy: float = param(0.5, ge=0.0, doc="[1/s] horizontal drag compensated (= the plant's default)")
-    drag_z: float = param(0.2, ge=0.0, doc="[1/s] vertical drag compensated (= the plant's default)")
+    drag_xy: float = param(0.13, ge=0.0, doc="[1/s] linear horizontal drag compensated: with drag_quad_xy a "
+                                             "world-frame fit, over 0-22 m/s, of the tilt the plant's body-frame "
+                                             "drag needs in steady level flight (what a flight-log identification "
+                                             "gives; within 0.6 deg of it)")
+    drag_quad_xy: float = param(0.0086, ge=0.0, doc="[1/m] quadratic horizontal drag compensated (that fit)")
+    drag_z: float = param(0.2, ge=0.0, doc="[1/s] linear vertical drag compensated (the plant's default)")
+    drag_quad_z: float = param(0.0177, ge=0.0, doc="[1/m] quadratic vertical drag compensated (the plant's, rounded)")
     max_tilt_deg: float = param(35.0, gt=0.0, lt=90.0,
-                                doc="[deg] tilt limit of the commands (chosen: DJI M100's 35 deg attitude-mode "
-                                    "limit; the plan's feed-forward may use up to the plant's 60 deg)")
+                                doc="[deg] tilt limit of the commands (DJI M100 spec: 35 deg)")
     thrust_min: float = param(2.0, gt=0.0, doc="[m/s^2] least thrust commanded (keeps attitude authority; > 0: the thrust axis needs a direction)")
     thrust_max: float = param(20.0, gt=0.0, doc="[m/s^2] most thrust commanded (the plant's limit)")
 
@@ -245,14 +249,18 @@ def attitude_from_acceleration(a_W, yaw: float, v_W=(0.0, 0.0, 0.0),
     """Attitude-and-thrust command producing acceleration ``a_W`` (3,) [m/s^2] at
     velocity ``v_W`` (3,) [m/s] (drag compensated) with heading ``yaw`` [rad].
 
-    The thrust vector ``t = a + g e_z + D v``, kept at least ``thrust_min`` up and
+    The thrust vector ``t = a + g e_z + D(v) v`` (the drag in world axes, linear plus
+    quadratic: ``D(v) = diag(c_xy + q_xy |v_xy|, same, c_z + q_z |v_z|)``; the plant's drag
+    acts in body axes and on the air speed, which the flight software does not know), kept at least ``thrust_min`` up and
     its tilt limited to ``max_tilt`` [rad] (default ``cfg.max_tilt_deg``), gives roll
     and pitch by :func:`alight.scenes.quadrotor.thrust_attitude` (``yaw`` is the
     Z-Y-X Euler yaw, as the plant holds it); its norm is limited to ``thrust_max``.
     """
     a = np.asarray(a_W, dtype=float)
     v = np.asarray(v_W, dtype=float)
-    t = (a[0] + cfg.drag_xy * v[0], a[1] + cfg.drag_xy * v[1], a[2] + cfg.g + cfg.drag_z * v[2])
+    kxy = cfg.drag_xy + cfg.drag_quad_xy * math.hypot(v[0], v[1])
+    kz = cfg.drag_z + cfg.drag_quad_z * abs(v[2])
+    t = (a[0] + kxy * v[0], a[1] + kxy * v[1], a[2] + cfg.g + kz * v[2])
     mt = math.radians(cfg.max_tilt_deg) if max_tilt is None else max_tilt
     roll, pitch, norm = thrust_attitude(t, yaw, mt, cfg.thrust_min)
     return AttitudeCommand(roll=roll, pitch=pitch, thrust=min(norm, cfg.thrust_max), yaw=float(yaw))

@@ -15,12 +15,18 @@ Frame L (landing frame)
     forward and vertical offset from the tag, ``xdot, zdot`` its velocity relative
     to the platform. :class:`LandingFrame` converts to and from W.
 
-Model (the paper's, with linear drag on the quadrotor's *air* speed)
+Model (the paper's, with drag on the quadrotor's *air* speed)
     State ``[x, xdot, z, zdot]``, inputs ``u = [a_z, theta]``: collective thrust
     acceleration [m/s^2] along the body z axis and pitch [rad]::
 
-        xddot = a_z sin(theta) - c_x (xdot + v_platform)
+        xddot = a_z sin(theta) - d0 - c xdot
         zddot = a_z cos(theta) - g - c_z zdot
+
+    where ``d0 + c xdot`` is the horizontal drag ``(c_x + q_x |va|) va`` on the air
+    speed ``va = xdot + v_platform``, linearised about the platform's speed
+    (``d0 = (c_x + q_x |vp|) vp``, ``c = c_x + 2 q_x |vp|``): during a landing the
+    relative speed is small (2 m/s against 14 m/s at 14 m/s: 3 % of the drag), and the
+    model stays linear, so its flow stays exact (below).
 
     Sign convention: positive theta tilts the thrust forward (+x), i.e. a positive
     FLU pitch (rotation about the body's left-pointing y axis, nose down)
@@ -40,7 +46,7 @@ Transcription: direct multiple shooting on N intervals of dt = T / N
         v+ = e v + phi1 f,   p+ = p + phi1 v + phi2 f
         (c = 0:  phi1 = dt,  phi2 = dt^2 / 2)
 
-    with the forcing ``f = a_z sin(theta) - c_x v_platform`` for x and
+    with ``c`` the linearised drag's slope and the forcing ``f = a_z sin(theta) - d0`` for x and
     ``f = a_z cos(theta) - g`` for z. Constraints (eqs. 20-29): the defects
     ``X_{k+1} - F(X_k, U_k) = 0``; ``X_0`` = start and ``X_N`` = end (through equal
     bounds); ``a_z in [a_z_min, a_z_max]``, ``|theta| <= theta_max``,
@@ -135,13 +141,20 @@ class PlannerConfig:
 
     n_steps: int = param(50, ge=2, le=1000, doc="N shooting intervals (the brief's N = 50)")
     g: float = param(9.81, gt=0.0, doc="[m/s^2] gravity")
-    drag_x: float = param(0.5, ge=0.0, le=10.0,
-                          doc="[1/s] linear drag on the horizontal air speed: c_x = 0.5 of a public "
-                              "prototype of this planner (the paper prints no value); = the plant's")
-    drag_z: float = param(0.2, ge=0.0, le=10.0, doc="[1/s] linear drag on the vertical speed: c_z = 0.2, as drag_x")
+    drag_x: float = param(0.13, ge=0.0, le=10.0,
+                          doc="[1/s] linear drag on the horizontal air speed: the flight software's identified "
+                              "model (control.pid.PositionControllerConfig.drag_xy: a fit to the plant's steady "
+                              "level-flight tilt; a public prototype of this planner used a linear 0.5, the paper "
+                              "prints no value)")
+    drag_x_quad: float = param(0.0086, ge=0.0, le=10.0,
+                               doc="[1/m] quadratic drag on the horizontal air speed (that fit), linearised about "
+                                   "the platform's speed (module doc)")
+    drag_z: float = param(0.2, ge=0.0, le=10.0, doc="[1/s] linear drag on the vertical speed (the plant's body-z "
+                                                   "linear drag; its quadratic part is left out: |zdot| <= 2 m/s)")
     a_z_min: float = param(0.0, ge=0.0, doc="[m/s^2] least thrust acceleration (authors, prototype: 0)")
     a_z_max: float = param(20.0, gt=0.0, le=100.0, doc="[m/s^2] most thrust acceleration (authors, prototype: 20, about 2 g)")
-    theta_max_deg: float = param(60.0, gt=0.0, lt=90.0, doc="[deg] pitch bound |theta| (authors per the brief: 60; the prototype used 30)")
+    theta_max_deg: float = param(35.0, gt=0.0, lt=90.0, doc="[deg] pitch bound |theta|: the M100's 35 deg tilt limit "
+                                                              "(the authors per the brief: 60; the prototype used 30)")
     zdot_min: float = param(-2.0, lt=0.0, doc="[m/s] fastest descent, zdot >= zdot_min (chosen: 2 m/s; the prototype used "
                                                 "0.5, which makes a 4 m descent take 8 s)")
     w_path: float = param(1.0, ge=0.0, doc="[1/(m^2 s)] weight of the squared distance from the start-end line "
@@ -172,6 +185,8 @@ class PlannerConfig:
     def __post_init__(self):
         if self.a_z_min >= self.a_z_max:
             raise ValueError(f"a_z_min ({self.a_z_min}) must be below a_z_max ({self.a_z_max})")
+        if self.drag_x_quad > 0.0 and self.drag_x == 0.0:
+            raise ValueError("drag_x_quad > 0 needs drag_x > 0 (the linearised drag's slope must stay positive)")
 
     @property
     def theta_max(self) -> float:
@@ -244,7 +259,7 @@ class Plan:
     time of the solve(s) [s] (fallbacks included); success: solver converged and
     the plan passed :func:`check_plan`; reason: "" or why not; iterations: solver
     iterations; max_violation: largest defect/bound/endpoint violation [m, m/s];
-    v_platform, drag_x, drag_z, g: the model it was planned with (for sampling).
+    v_platform, drag_x, drag_x_quad, drag_z, g: the model it was planned with (for sampling).
     """
 
     t: np.ndarray
@@ -263,6 +278,7 @@ class Plan:
     max_violation: float = float("nan")
     v_platform: float = 0.0
     drag_x: float = 0.0
+    drag_x_quad: float = 0.0
     drag_z: float = 0.0
     g: float = 9.81
     request: PlanRequest | None = None
@@ -354,42 +370,55 @@ class LandingFrame:
 
 # numpy arrays; dt and the model constants stay floats, so the scalar functions are
 # math's (np.exp rounds differently from math.exp in the last bit)
-_NP = SimpleNamespace(sin=np.sin, cos=np.cos, hypot=np.hypot, atan2=np.arctan2, exp=math.exp,
+_NP = SimpleNamespace(sin=np.sin, cos=np.cos, hypot=np.hypot, atan2=np.arctan2, exp=math.exp, fabs=abs,
                       expm1=math.expm1, sumsqr=lambda v: float(v @ v))
 
 
-def _accel(xdot, zdot, a_z, theta, v_platform, cx: float, cz: float, g: float, xp):
+def _xdrag(v_platform, cx: float, cq: float, xp):
+    """``(c, d0)``: the horizontal drag on the air speed ``xdot + v_platform``,
+    ``(cx + cq |va|) va``, linearised about the platform's speed (xdot = 0):
+    ``d0 + c xdot`` with ``d0 = (cx + cq |vp|) vp`` and ``c = cx + 2 cq |vp|`` (module
+    doc). Exact when ``cq = 0``."""
+    if cq == 0.0:
+        return cx, cx * v_platform
+    s = xp.fabs(v_platform)
+    return cx + 2.0 * cq * s, (cx + cq * s) * v_platform
+
+
+def _accel(xdot, zdot, a_z, theta, v_platform, cx: float, cq: float, cz: float, g: float, xp):
     """The model (module doc): ``(xddot, zddot)`` [m/s^2] at relative velocity
     (xdot, zdot) [m/s] under inputs a_z [m/s^2], theta [rad]."""
-    return a_z * xp.sin(theta) - cx * (xdot + v_platform), a_z * xp.cos(theta) - g - cz * zdot
+    c, d0 = _xdrag(v_platform, cx, cq, xp)
+    return a_z * xp.sin(theta) - d0 - c * xdot, a_z * xp.cos(theta) - g - cz * zdot
 
 
 def _phis(c: float, dt, xp):
     """(e, phi1, phi2) of the exact ZOH flow of v' = f - c v over dt (module doc)."""
-    if c == 0.0:
+    if isinstance(c, (int, float)) and c == 0.0:   # (a CasADi symbol is never 0: cx > 0 when cq > 0)
         return 1.0, dt, 0.5 * dt * dt
     e = xp.exp(-c * dt)
     phi1 = -xp.expm1(-c * dt) / c
     return e, phi1, (dt - phi1) / c
 
 
-def _flow(X, U, dt, v_platform, cx: float, cz: float, g: float, xp):
+def _flow(X, U, dt, v_platform, cx: float, cq: float, cz: float, g: float, xp):
     """Exact flow of the model over ``dt`` [s] with the inputs held (module doc).
 
     X = (x, xdot, z, zdot), U = (a_z, theta): components, elementwise (floats,
     numpy arrays or CasADi symbols). Returns the next state's four components.
     """
     x, xdot, z, zdot = X
-    ex, p1x, p2x = _phis(cx, dt, xp)
+    ex, p1x, p2x = _phis(_xdrag(v_platform, cx, cq, xp)[0], dt, xp)
     ez, p1z, p2z = _phis(cz, dt, xp)
-    fx, fz = _accel(0.0, 0.0, U[0], U[1], v_platform, cx, cz, g, xp)   # the forcing f: v' = f - c v
+    fx, fz = _accel(0.0, 0.0, U[0], U[1], v_platform, cx, cq, cz, g, xp)   # the forcing f: v' = f - c v
     return x + p1x * xdot + p2x * fx, ex * xdot + p1x * fx, z + p1z * zdot + p2z * fz, ez * zdot + p1z * fz
 
 
-def _hold_inputs(xdot, zdot, v_platform, cx: float, cz: float, g: float, xp):
+def _hold_inputs(xdot, zdot, v_platform, cx: float, cq: float, cz: float, g: float, xp):
     """Inputs ``(a_z, theta)`` that hold the relative velocity (xdot, zdot) against
     gravity and drag (where :func:`_accel` is zero)."""
-    fx = cx * (xdot + v_platform)
+    c, d0 = _xdrag(v_platform, cx, cq, xp)
+    fx = d0 + c * xdot
     fz = g + cz * zdot
     return xp.hypot(fx, fz), xp.atan2(fx, fz)
 
@@ -407,10 +436,10 @@ def _cost(x, z, a_z, theta, line, dt, weights, a_ref: float, xp):
     return path, inp, rate
 
 
-def _shoot_raw(X, U, dt: float, v_platform: float, cx: float, cz: float, g: float) -> np.ndarray:
+def _shoot_raw(X, U, dt: float, v_platform: float, cx: float, cq: float, cz: float, g: float) -> np.ndarray:
     X = np.asarray(X, dtype=float)
     U = np.asarray(U, dtype=float)
-    nxt = _flow([X[..., i] for i in range(NX)], (U[..., 0], U[..., 1]), dt, v_platform, cx, cz, g, _NP)
+    nxt = _flow([X[..., i] for i in range(NX)], (U[..., 0], U[..., 1]), dt, v_platform, cx, cq, cz, g, _NP)
     out = np.empty(np.broadcast_shapes(X.shape, U.shape[:-1] + (NX,)))
     for i, c in enumerate(nxt):
         out[..., i] = c
@@ -419,17 +448,20 @@ def _shoot_raw(X, U, dt: float, v_platform: float, cx: float, cz: float, g: floa
 
 def shoot(X: np.ndarray, U: np.ndarray, dt: float, v_platform: float, cfg: PlannerConfig) -> np.ndarray:
     """Exact flow over one interval for states X (..., 4) and held inputs U (..., 2); returns (..., 4)."""
-    return _shoot_raw(X, U, dt, v_platform, cfg.drag_x, cfg.drag_z, cfg.g)
+    return _shoot_raw(X, U, dt, v_platform, cfg.drag_x, cfg.drag_x_quad, cfg.drag_z, cfg.g)
 
 
-def shoot_jacobians(U: np.ndarray, dt: float, cfg: PlannerConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Jacobians of :func:`shoot`: A = dF/dX (4, 4) (constant) and B = dF/dU (..., 4, 2),
+def shoot_jacobians(U: np.ndarray, dt: float, cfg: PlannerConfig,
+                    v_platform: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Jacobians of :func:`shoot` at platform speed ``v_platform`` [m/s]: A = dF/dX (4, 4)
+    (constant in X and U) and B = dF/dU (..., 4, 2),
     by CasADi's algorithmic derivatives of :func:`_flow`."""
     import casadi as ca
 
     U = np.asarray(U, dtype=float)
     x, u = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
-    F = ca.vertcat(*_flow(ca.vertsplit(x), ca.vertsplit(u), dt, 0.0, cfg.drag_x, cfg.drag_z, cfg.g, ca))
+    F = ca.vertcat(*_flow(ca.vertsplit(x), ca.vertsplit(u), dt, float(v_platform), cfg.drag_x, cfg.drag_x_quad,
+                          cfg.drag_z, cfg.g, ca))
     jac = ca.Function("shoot_jacobians", [u], [ca.jacobian(F, x), ca.jacobian(F, u)])
     A = jac(np.zeros(NU))[0].full()
     B = np.array([jac(uk)[1].full() for uk in U.reshape(-1, NU)]).reshape(U.shape[:-1] + (NX, NU))
@@ -521,7 +553,7 @@ def seed_guess(req: PlanRequest, cfg: PlannerConfig, N: int | None = None) -> tu
     X[:, 3] = np.where(s < 0.5, a[3], b[3]) * (1 - ramp) + vz * ramp
     X[:, 3] = np.maximum(X[:, 3], cfg.zdot_min * 0.9)
     xm = 0.5 * (X[:-1] + X[1:])
-    az, th = _hold_inputs(xm[:, 1], xm[:, 3], req.v_platform, cfg.drag_x, cfg.drag_z, cfg.g, _NP)
+    az, th = _hold_inputs(xm[:, 1], xm[:, 3], req.v_platform, cfg.drag_x, cfg.drag_x_quad, cfg.drag_z, cfg.g, _NP)
     direction = 1.0 if b[0] - a[0] >= 0.0 else -1.0
     th = np.clip(th + direction * math.radians(cfg.seed_tilt_deg), -0.9 * cfg.theta_max, 0.9 * cfg.theta_max)
     az = np.clip(az, cfg.a_z_min, cfg.a_z_max)
@@ -564,7 +596,7 @@ def plan_sample(plan: Plan, t: float) -> PlanSample:
     that hold it (zero relative velocity)."""
     N = plan.n_steps
     dt = plan.dt
-    model = (plan.v_platform, plan.drag_x, plan.drag_z, plan.g)
+    model = (plan.v_platform, plan.drag_x, plan.drag_x_quad, plan.drag_z, plan.g)
     if t >= plan.t[-1]:
         a_z, theta = _hold_inputs(float(plan.xdot[-1]), float(plan.zdot[-1]), *model, math)
         return PlanSample(float(plan.x[-1]), float(plan.xdot[-1]), float(plan.z[-1]), float(plan.zdot[-1]),
@@ -592,7 +624,7 @@ def _make_plan(X, U, req: PlanRequest, cfg: PlannerConfig, solver: str, solve_ti
                 a_z=U[:, 0].copy(), theta=U[:, 1].copy(), cost=float(cost), solver=solver,
                 solve_time_s=float(solve_time), success=bool(ok), reason=reason, iterations=int(iters),
                 max_violation=float(viol), v_platform=float(req.v_platform), drag_x=cfg.drag_x,
-                drag_z=cfg.drag_z, g=cfg.g, request=req, warm=warm if ok else None)
+                drag_x_quad=cfg.drag_x_quad, drag_z=cfg.drag_z, g=cfg.g, request=req, warm=warm if ok else None)
 
 
 def _resample(previous: Plan, req: PlanRequest, N: int) -> tuple[np.ndarray, np.ndarray]:
@@ -634,7 +666,7 @@ def _nlp(cfg: PlannerConfig, N: int) -> dict:
     lx, lz, nx_, nz_, dt, w1, w2, w3, vp = ca.vertsplit(p)
     X = [w[i::_NS] for i in range(NX)]         # x, xdot, z, zdot at the nodes k = 0..N
     U = [w[NX + j::_NS] for j in range(NU)]    # a_z, theta over the intervals k = 0..N-1
-    nxt = _flow([c[:-1] for c in X], U, dt, vp, cfg.drag_x, cfg.drag_z, cfg.g, ca)
+    nxt = _flow([c[:-1] for c in X], U, dt, vp, cfg.drag_x, cfg.drag_x_quad, cfg.drag_z, cfg.g, ca)
     defects = ca.horzcat(*[c[1:] - f for c, f in zip(X, nxt)])          # (N, 4)
     J = sum(_cost(X[0][1:N], X[2][1:N], U[0], U[1], ((lx, lz), (nx_, nz_)), dt, (w1, w2, w3), _a_ref(cfg), ca))
     return {"x": w, "p": p, "f": J, "g": ca.reshape(defects.T, -1, 1)}

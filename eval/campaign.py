@@ -634,18 +634,15 @@ def _write_trajectory(folder: Path, res) -> None:
 
 def _failure_mode(m: dict | None, err: dict | None) -> str:
     """A short label of the outcome: landed, error, never-detected, lost-target, timeout,
-    or the first reason a touchdown failed (off-deck, deck-edge, hard, sliding, tilted)."""
+    or how a touchdown failed (scenes.contact: missed-the-deck, too-hard, too-fast-sideways,
+    tipped-over, off-the-edge, bounced-off, did-not-settle)."""
     if err is not None:   # the trial raised, or (infrastructure) its task was lost with its worker
         return "lost-worker" if err.get("kind") == "infrastructure" else "error"
     if m["landed"]:
         return "landed"
     if m["status"] == "touchdown":
-        first = m["touchdown"]["reasons"][0]
-        for head, label in (("off the deck", "off-deck"), ("on the deck edge", "deck-edge"), ("too hard", "hard"),
-                            ("sliding", "sliding"), ("tilted", "tilted")):
-            if first.startswith(head):
-                return label
-        return "touchdown-failed"
+        mode = m["touchdown"].get("failure_mode")
+        return mode.replace(" ", "-") if mode else "touchdown-failed"
     if m["detections"] == 0:
         return "never-detected"
     return "lost-target" if m["lost_target_count"] > 0 else m["status"]
@@ -684,12 +681,14 @@ def _metric_columns(m: dict | None) -> dict:
     return {"touchdown_offset_m": td.get("offset_from_tag_m"),
             "relative_speed_mps": float(np.linalg.norm(v_rel)) if v_rel else None,
             "descent_speed_mps": td.get("descent_speed_mps"), "horizontal_speed_mps": td.get("horizontal_speed_mps"),
-            "tilt_deg": td.get("tilt_deg"), "time_to_land_s": m.get("time_to_land_s"), "sim_time_s": m.get("sim_time_s"),
+            "tilt_deg": td.get("tilt_deg"), "settle_time_s": td.get("settle_time_s"),
+            "peak_contact_force_n": td.get("peak_contact_force_n"), "time_to_land_s": m.get("time_to_land_s"), "sim_time_s": m.get("sim_time_s"),
             "camera_frames": m.get("camera_frames"), "detection_rate": m.get("detection_rate"),
             "tag_visible_frames": vis,
             "detection_rate_visible": tv["detected_visible"] / vis if vis else None,
             "shadow_fraction_mean": tv.get("shadow_fraction_mean"),
-            "lost_target_count": m.get("lost_target_count"), "ekf_resets": m.get("ekf_resets"),
+            "lost_target_count": m.get("lost_target_count"), "go_arounds": m.get("go_arounds"),
+            "landing_attempts": m.get("landing_attempts"), "ekf_resets": m.get("ekf_resets"),
             "estimator_position_rmse_m": m.get("estimator_position_rmse_m"),
             "relative_position_rmse_m": m.get("relative_position_rmse_m"),
             "estimator_speed_rmse_mps": m.get("estimator_speed_rmse_mps"),

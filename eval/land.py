@@ -162,6 +162,8 @@ def landing_metrics(cfg: LandConfig, res: LoopResult, camera_label: str) -> dict
         "camera_frames": res.n_frames, "detections": res.n_detections,
         "detection_rate": res.n_detections / res.n_frames if res.n_frames else 0.0,
         "measurements_gated": res.n_gated, "lost_target_count": sum(1 for tr in res.transitions if tr.to_mode == "recover"),
+        "go_arounds": sum(1 for tr in res.transitions if tr.to_mode == "go-around"),
+        "landing_attempts": sum(1 for tr in res.transitions if tr.to_mode == "land"),
         "ekf_resets": res.ekf_resets,
         "estimator_position_rmse_m": _rmse(pos_err), "estimator_speed_rmse_mps": _rmse([r.est_v - r.target_v for r in est]),
         "landing_error_max_m": max(land_err) if land_err else None,
@@ -256,7 +258,9 @@ def _touchdown_metrics(td) -> dict:
             "offset_P": [float(v) for v in td.offset_P],
             "relative_velocity_W": [float(v) for v in td.v_rel_W],
             "descent_speed_mps": float(td.descent_speed), "horizontal_speed_mps": float(td.horizontal_speed),
-            "tilt_deg": math.degrees(td.tilt)}
+            "tilt_deg": math.degrees(td.tilt), "failure_mode": td.failure_mode, "settle_time_s": td.settle_time_s,
+            "peak_contact_force_n": float(td.peak_force_n),
+            "rest_offset_P": None if td.rest_offset_P is None else [float(v) for v in td.rest_offset_P]}
 
 
 def _draw(png: np.ndarray, fd) -> np.ndarray:
@@ -366,7 +370,10 @@ def format_metrics(m: dict) -> str:
     if "touchdown" in m:
         t = m["touchdown"]
         lines.append(f"  touchdown: {t['offset_from_tag_m']:.3f} m from the tag centre, descent {t['descent_speed_mps']:.2f} m/s, "
-                     f"horizontal {t['horizontal_speed_mps']:.2f} m/s, tilt {t['tilt_deg']:.1f} deg")
+                     f"horizontal {t['horizontal_speed_mps']:.2f} m/s, tilt {t['tilt_deg']:.1f} deg; "
+                     + (f"settled in {t['settle_time_s']:.2f} s" if t["settle_time_s"] is not None
+                        else t["failure_mode"] or "-")
+                     + f", peak contact force {t['peak_contact_force_n']:.0f} N")
     if m.get("faults"):
         lines.append(f"  faults ({', '.join(m['faults'])}): dropped {m['frames_dropped']} frames, frozen "
                      f"{m['frames_frozen']}, false detections {m['false_detections_injected']} (accepted "

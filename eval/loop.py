@@ -15,7 +15,8 @@ and outputs (frozen dataclasses)::
                                       -> Measurement (arrives latency_s later)
     every physics tick  estimate(t)   arrived Measurements -> EKF (at their capture
                                       time), predicted at ekf_hz
-                        touchdown     gear vs the TRUE deck (plant physics)
+                        touchdown     gear vs the TRUE deck; at first contact the
+                                      contact physics settles it (scenes.contact)
     every control tick  decide(t)     estimate -> mission mode (+ plan / re-plan) -> Decision
                         act(decision) landing or tracking controller -> AttitudeCommand
                         log           -> LogRow
@@ -70,6 +71,7 @@ from ..estimation.measurement import MeasurementNoiseConfig, OwnStateNoise, cons
 from ..render.camera import CameraConfig, intrinsics
 from ..render.scene import RenderConfig
 from ..runtime import is_interrupt
+from ..scenes import contact as _contact
 from ..scenes import motion as _motion
 from ..scenes import plant as _plant
 from ..scenes.faults import FAULT_NAMES, DiscreteGusts, FaultConfig, OutageDrift
@@ -132,7 +134,7 @@ class LandConfig:
     wind: _plant.WindConfig = field(default_factory=_plant.WindConfig)
     faults: FaultConfig = field(default_factory=FaultConfig)
     gimbal: _plant.GimbalConfig = field(default_factory=_plant.GimbalConfig)
-    touchdown: _plant.TouchdownConfig = field(default_factory=_plant.TouchdownConfig)
+    touchdown: _contact.TouchdownConfig = field(default_factory=_contact.TouchdownConfig)
     mission: MissionConfig = field(default_factory=MissionConfig)
     tracking: PositionControllerConfig = field(default_factory=PositionControllerConfig)
     landing: LandingConfig = field(default_factory=LandingConfig)
@@ -287,7 +289,7 @@ class LoopResult:
     factor from the end of the first frame (JIT compile) on, None if too short."""
 
     status: str
-    touchdown: _plant.Touchdown | None
+    touchdown: _contact.Touchdown | None
     t_end: float
     wall_s: float
     steady_rtf: float | None
@@ -400,7 +402,7 @@ class ClosedLoop:
         self.err = math.nan
         self.det_since_ctrl = False     # a measurement arrived since the last control tick
         self.last_target: tuple[float, TargetState] | None = None   # for the search when lost
-        self.touchdown: _plant.Touchdown | None = None
+        self.touchdown: _contact.Touchdown | None = None
         self.status = "timeout"
         self.rows: list[LogRow] = []
         self.frames: list[FrameLog] = []
@@ -432,7 +434,8 @@ class ClosedLoop:
             else:
                 self._deliver(self.sense(t, gimbal), true_W)
         self.estimate(t, [(f, self.detect(f.frame)) for f in self._arrivals(t)])
-        self.touchdown = _plant.detect_touchdown(self.q, self.ps, self.cfg.scenario.platform, self.cfg.touchdown)
+        if _contact.first_contact(self.q.p_W, self.q.R_WB, self.ps, self.cfg.scenario.platform, self.cfg.touchdown):
+            self.touchdown = self._settle()
         if self.step_index % self.n_ctrl == 0 or self.touchdown is not None:
             decision = self.decide(t)
             if decision.mode == "touchdown":
@@ -443,6 +446,16 @@ class ClosedLoop:
             self.log(decision)
         self.step_plant()
         return self.step_index * self.dt < self.cfg.max_time_s
+
+    def _settle(self) -> _contact.Touchdown:
+        """The gear met a surface: the contact physics decides how it ends (the thrust
+        goes to what the landing controller commands on contact, the wind is held)."""
+        cfg = self.cfg
+        wind_W = self.wind.velocity_W
+        if self.gusts is not None:
+            wind_W = wind_W + self.gusts.velocity_W(self.t)
+        return _contact.settle(self.q, self.ps, cfg.scenario.platform.motion, cfg.scenario.platform, cfg.plant,
+                               cfg.touchdown, wind_W, cfg.landing.contact_thrust_accel(cfg.plant.g))
 
     def sense(self, t: float, gimbal: _plant.GimbalState | None = None) -> CameraFrame:
         """Capture the frame at ``t`` from the true world (``gimbal``: the joints' true state
@@ -587,13 +600,16 @@ class ClosedLoop:
     def _tracking_reference(self, d: Decision):
         """(p_ref, v_ref, a_ff, yaw) in W: over the target, or where it should be now."""
         cfg, tg, t = self.cfg, d.target, d.t
-        if tg is not None and d.mode in ("track", "discover", "land"):
+        if tg is not None and d.mode in ("track", "discover", "land", "go-around"):
             self.last_target = (t, tg)
-            return tg.point_W(cfg.track_offset), tg.v_W, tg.a_W, tg.theta
-        up = self.tag_z + cfg.mission.recovery_altitude_m
+            off = cfg.track_offset
+            if d.mode == "go-around":   # climb back to the go-around height over the target's track
+                off = (off[0], off[1], cfg.mission.go_around_height_m)
+            return tg.point_W(off), tg.v_W, tg.a_W, tg.theta
+        up = self.tag_z + (cfg.mission.go_around_height_m if d.mode == "go-around" else cfg.mission.recovery_altitude_m)
         if self.last_target is not None and t - self.last_target[0] < cfg.search_horizon_s:
-            # Lost (recovering or searching): climb to the recovery altitude over where
-            # the target should be now, dead-reckoned from the last estimate at its speed
+            # Lost (recovering, searching, or going around without an estimate): climb to
+            # the recovery (go-around) altitude over where the target should be now, dead-reckoned from the last estimate at its speed
             # and heading, so it comes back into view.
             t_last, tg = self.last_target
             p_pred = tg.p_W + tg.v_W * (t - t_last)

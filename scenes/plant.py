@@ -9,12 +9,16 @@ Model
     ``rpy = (roll, pitch, yaw)`` with ``R_WB = Rz(yaw) Ry(pitch) Rx(roll)``::
 
         p' = v
-        v' = thrust * R_WB e_z - g e_z - D (v - w)        D = diag(c_xy, c_xy, c_z)
-        roll'  = (roll_c  - roll)  / tau_att               (first-order attitude loop)
-        pitch' = (pitch_c - pitch) / tau_att
+        v' = thrust * R_WB e_z - g e_z - R_WB d(R_WB^T (v - w))    (body-frame drag, class Drag)
+        roll'  = clamp((roll_c  - roll)  / tau_att, +-rate_max)    (first-order attitude loop)
+        pitch' = clamp((pitch_c - pitch) / tau_att, +-rate_max)
         yaw'   = clamp(wrap(yaw_c - yaw) / tau_yaw, +-yaw_rate_max)   or the commanded yaw rate
 
-    ``w`` is the wind velocity in W (linear drag on the air-relative velocity).
+    ``w`` is the wind velocity in W: the drag acts on the AIR velocity, in body axes,
+    linear (rotor drag) plus quadratic (parasite drag), its quadratic part calibrated
+    so that the airframe's published top speed is the steady speed at its published
+    tilt limit (:func:`calibrate_drag`: a DJI Matrice 100 by default, 22 m/s at 35
+    deg; holding 10 / 14 / 20 m/s takes 12 / 20 / 32 deg).
     Positive pitch tilts the thrust forward (nose down in FLU), positive roll
     tilts it to the right (-y): ``R_WB e_z = Rz(yaw) [cos r sin p, -sin r, cos r cos p]``.
 
@@ -23,8 +27,7 @@ Limits
     direction is pulled towards vertical, keeping its azimuth); thrust is clamped
     to ``[thrust_min, thrust_max]``; the yaw rate to ``yaw_rate_max``. Thrust
     reaches its command at once (rotor time constants, tens of ms, are well below
-    the 0.1 s attitude loop). There is no ground: the closed loop stops at
-    touchdown (:func:`detect_touchdown`).
+    the 0.1 s attitude loop); roll and pitch rates to ``attitude_rate_max_deg``.
 
 Integration
     Classical 4th-order Runge-Kutta at a fixed step: :func:`step` splits ``dt``
@@ -51,11 +54,9 @@ Gimbal
     zero while the gimbal keeps up).
 
 Touchdown
-    :func:`detect_touchdown` reports contact of the landing gear's bottom
-    (``gear_height`` below the body origin) with the deck top or, off the deck,
-    with the ground, and classifies it (success: on the deck, centre at least
-    ``edge_margin`` inside its edges, slow enough vertically and horizontally
-    relative to the deck, not tilted too far).
+    The plant has no ground: the closed loop hands the vehicle to
+    :func:`alight.scenes.contact.settle` when a foot of its landing gear first reaches
+    the deck or the ground (gear contact, friction, tipping, settling).
 """
 
 from __future__ import annotations
@@ -70,19 +71,17 @@ import numpy as np
 from .. import frames
 from ..config import configclass, param
 from . import quadrotor as _quad
-from .motion import PlatformState
 from .turbulence import DrydenConfig, DrydenTurbulence
 
 __all__ = [
     "PlantConfig",
+    "Drag",
+    "calibrate_drag",
     "WindConfig",
     "GimbalConfig",
-    "TouchdownConfig",
     "QuadState",
     "AttitudeSetpoint",
     "GimbalState",
-    "Touchdown",
-    "DeckLike",
     "limit_tilt",
     "derivative",
     "step",
@@ -90,7 +89,6 @@ __all__ = [
     "Wind",
     "gimbal_state",
     "camera_pose",
-    "detect_touchdown",
 ]
 
 
@@ -99,31 +97,103 @@ __all__ = [
 
 @configclass
 class PlantConfig:
-    """Quadrotor plant parameters; sources in each doc."""
+    """Quadrotor plant parameters: a DJI Matrice 100 (the vehicle the authors' code flies
+    through DJI's SDK). "M100 spec" is DJI's published specification sheet (Matrice 100
+    user manual v1.6, "Specifications"); "chosen" marks a number DJI does not publish."""
 
     rate_hz: float = param(400.0, ge=200.0, le=100_000.0,
                            doc="[Hz] fixed RK4 integration rate (>= 200 Hz, the estimator rate)")
     g: float = param(9.81, gt=0.0, doc="[m/s^2] gravity")
+    mass_kg: float = param(2.9, gt=0.0, le=100.0,
+                           doc="[kg] flying mass: M100 spec 2.431 kg with the TB48D battery, plus about 0.47 kg of "
+                               "camera, gimbal and onboard computer (chosen; the paper does not itemise its payload; "
+                               "M100 spec maximum take-off weight 3.6 kg). Enters the contact dynamics only")
+    inertia_kgm2: tuple[float, float, float] = param((0.045, 0.045, 0.08), gt=0.0, le=100.0,
+                                                     doc="[kg m^2] principal inertia about body x, y, z (chosen: "
+                                                         "four 0.1 kg motor-prop sets at 0.325 m plus a 2.5 kg "
+                                                         "central body; not published). Contact dynamics only")
     tau_attitude: float = param(0.1, gt=0.0, le=5.0,
                                 doc="[s] roll/pitch first-order time constant of the autopilot's attitude loop "
-                                    "(chosen: 0.1 s, typical of a DJI M100-class vehicle)")
+                                    "(chosen: 0.1 s; DJI publishes none)")
+    attitude_rate_max_deg: float = param(300.0, gt=0.0, le=5000.0,
+                                         doc="[deg/s] roll/pitch rate limit (M100 spec: max angular velocity, "
+                                             "pitch 300 deg/s)")
     tau_yaw: float = param(0.2, gt=0.0, le=10.0, doc="[s] yaw first-order time constant (chosen)")
     yaw_rate_max_deg: float = param(150.0, gt=0.0, le=2000.0,
-                                    doc="[deg/s] yaw-rate limit (DJI M100 specification: 150 deg/s)")
-    max_tilt_deg: float = param(60.0, gt=0.0, lt=90.0,
-                                doc="[deg] tilt limit of the commanded attitude (= the planner's 60 deg pitch "
-                                    "bound and scenes.quadrotor.MAX_TILT)")
+                                    doc="[deg/s] yaw-rate limit (M100 spec: 150 deg/s)")
+    max_tilt_deg: float = param(35.0, gt=0.0, lt=90.0,
+                                doc="[deg] tilt limit of the commanded attitude (M100 spec: max tilt angle 35 deg)")
+    max_speed_xy: float = param(22.0, gt=0.0, le=100.0,
+                                doc="[m/s] level-flight speed at max_tilt_deg in still air, which calibrates the "
+                                    "quadratic drag (M100 spec: 22 m/s in ATTI mode, no payload, no wind; applied "
+                                    "to the loaded vehicle, so per-kg drag is if anything high: conservative)")
+    max_ascent_speed: float = param(5.0, gt=0.0, doc="[m/s] M100 spec max ascent speed (the planner and the "
+                                                     "landing controller stay within it; not enforced by the plant)")
+    max_descent_speed: float = param(4.0, gt=0.0, doc="[m/s] M100 spec max descent speed (as max_ascent_speed)")
     thrust_min: float = param(0.0, ge=0.0, doc="[m/s^2] least thrust acceleration (the planner's a_z >= 0)")
     thrust_max: float = param(20.0, gt=0.0, le=200.0,
-                              doc="[m/s^2] most thrust acceleration: about 2 g, the planner's a_z <= 20")
-    drag_xy: float = param(0.5, ge=0.0, le=10.0,
-                           doc="[1/s] linear drag on the horizontal air speed (0.5: a public prototype of "
-                               "the authors' planner; the paper prints none)")
-    drag_z: float = param(0.2, ge=0.0, le=10.0, doc="[1/s] linear drag on the vertical air speed (0.2, as drag_xy)")
+                              doc="[m/s^2] most thrust acceleration, about 2 g (chosen: DJI publishes no "
+                                  "thrust-to-weight; 2 g at 2.9 kg is 5.9 kg of thrust, within what a 3.6 kg "
+                                  "maximum take-off weight implies for four 3510 motors with 13-inch props)")
+    drag_xy: float = param(0.1, ge=0.0, le=10.0,
+                           doc="[1/s] linear (rotor) drag on the air speed along body x and y (chosen: the "
+                               "order of the rotor-drag coefficients identified by Faessler et al. 2018 scaled "
+                               "to a heavier vehicle)")
+    drag_z: float = param(0.2, ge=0.0, le=10.0, doc="[1/s] linear drag on the air speed along body z (chosen)")
+    drag_quad_xy: float | None = param(None, ge=0.0, le=10.0,
+                                       doc="[1/m] quadratic drag along body x, y: None calibrates it so that "
+                                           "max_speed_xy is the steady speed at max_tilt_deg in still air "
+                                           "(scenes.plant.calibrate_drag); a number overrides (0: off)")
+    drag_quad_z_ratio: float = param(1.5, ge=0.0, le=20.0,
+                                     doc="quadratic drag along body z over that along x, y (chosen: the top "
+                                         "view's area, rotor disks included, over the side view's)")
 
     def __post_init__(self):
         if self.thrust_min >= self.thrust_max:
             raise ValueError(f"thrust_min ({self.thrust_min}) must be below thrust_max ({self.thrust_max})")
+        # A derived, not a configured, value: kept beside the fields (not one of them).
+        object.__setattr__(self, "_drag", calibrate_drag(self))
+
+    @property
+    def drag(self) -> "Drag":
+        """The body-frame drag coefficients (:func:`calibrate_drag`)."""
+        return self._drag
+
+
+@dataclass(frozen=True)
+class Drag:
+    """Mass-normalised body-frame drag on the air velocity ``a_B`` (body axes)::
+
+        d_xy = (lin_xy + quad_xy |a_B,xy|) a_B,xy     d_z = (lin_z + quad_z |a_B,z|) a_B,z
+
+    [1/s] and [1/m]; the acceleration is ``-R_WB d``."""
+
+    lin_xy: float
+    quad_xy: float
+    lin_z: float
+    quad_z: float
+
+
+def calibrate_drag(cfg: "PlantConfig") -> Drag:
+    """The drag of ``cfg``: its quadratic x-y term calibrated, unless given, so that the
+    vehicle holds ``max_speed_xy`` level at ``max_tilt_deg`` in still air.
+
+    Level flight at speed V pitched by theta: the air velocity in B is ``(V cos theta, 0,
+    V sin theta)``; along x_B only gravity's ``g sin theta`` and the drag act (the thrust
+    is along z_B), so ``(lin + quad V cos theta) V cos theta = g sin theta`` gives quad
+    (the balance along z_B sets the thrust, within thrust_max for the M100 defaults:
+    13.4 m/s^2).
+    """
+    if cfg.drag_quad_xy is not None:
+        q = cfg.drag_quad_xy
+    else:
+        th = math.radians(cfg.max_tilt_deg)
+        vx = cfg.max_speed_xy * math.cos(th)
+        q = (cfg.g * math.sin(th) - cfg.drag_xy * vx) / (vx * vx)
+        if q < 0.0:
+            raise ValueError(f"drag_xy = {cfg.drag_xy} 1/s alone holds less than max_speed_xy = "
+                             f"{cfg.max_speed_xy} m/s at max_tilt_deg = {cfg.max_tilt_deg}: lower drag_xy")
+    return Drag(cfg.drag_xy, q, cfg.drag_z, q * cfg.drag_quad_z_ratio)
 
 
 @configclass
@@ -143,25 +213,6 @@ class GimbalConfig:
 
     roll_limit_deg: float = param(30.0, ge=0.0, le=180.0, doc="[deg] |joint roll| limit (chosen: +-30 deg)")
     pitch_limit_deg: float = param(30.0, ge=0.0, le=180.0, doc="[deg] |joint pitch| limit (chosen: +-30 deg)")
-
-
-@configclass
-class TouchdownConfig:
-    """Touchdown geometry and success limits."""
-
-    gear_height: float = param(0.2, ge=0.0, le=2.0,
-                               doc="[m] body origin to the bottom of the landing gear (chosen, M100-class gear)")
-    max_descent_speed: float = param(1.0, gt=0.0,
-                                     doc="[m/s] largest vertical speed relative to the deck at contact (chosen: "
-                                         "1 m/s, a firm but safe touchdown for skid gear)")
-    max_horizontal_speed: float = param(1.0, gt=0.0,
-                                        doc="[m/s] largest horizontal speed relative to the deck (chosen: above it "
-                                            "the skids slide or tip)")
-    max_tilt_deg: float = param(20.0, gt=0.0, lt=90.0,
-                                doc="[deg] largest tilt at contact (chosen: a skid lands first beyond about this)")
-    edge_margin: float = param(0.1, ge=0.0,
-                               doc="[m] the body origin must be this far inside the deck edges (chosen: about the "
-                                   "half-width of a skid footprint hanging over)")
 
 
 # --------------------------------------------------------------------------- state / command
@@ -259,23 +310,31 @@ def _deriv(s: list[float], rc: float, pc: float, thrust: float, yaw_c: float, ya
            w: tuple[float, float, float], cfg: PlantConfig) -> list[float]:
     r, p, y = s[6], s[7], s[8]
     cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    # z_B in W = Rz(y) Ry(p) Rx(r) e_z
-    bx = cy * sp * cr + sy * sr
-    by = sy * sp * cr - cy * sr
-    bz = cp * cr
+    # Columns of R_WB = Rz(y) Ry(p) Rx(r): x_B, y_B, z_B in W
+    xx, xy, xz = cy * cp, sy * cp, -sp
+    yx, yy, yz = cy * sp * sr - sy * cr, sy * sp * sr + cy * cr, cp * sr
+    bx, by, bz = cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr
     ymax = math.radians(cfg.yaw_rate_max_deg)
     if yaw_rate is None:
         yd = frames.wrap_angle(yaw_c - y) / cfg.tau_yaw
     else:
         yd = yaw_rate
     yd = max(-ymax, min(ymax, yd))
+    # Body-frame drag on the air velocity (class Drag): d_B, then back to W.
+    ax, ay, az = s[3] - w[0], s[4] - w[1], s[5] - w[2]
+    ux, uy, uz = xx * ax + xy * ay + xz * az, yx * ax + yy * ay + yz * az, bx * ax + by * ay + bz * az
+    dg = cfg.drag
+    kxy = dg.lin_xy + dg.quad_xy * math.sqrt(ux * ux + uy * uy)
+    kz = dg.lin_z + dg.quad_z * abs(uz)
+    dx, dy, dz = kxy * ux, kxy * uy, kz * uz
+    rmax = math.radians(cfg.attitude_rate_max_deg)
     return [
         s[3], s[4], s[5],
-        thrust * bx - cfg.drag_xy * (s[3] - w[0]),
-        thrust * by - cfg.drag_xy * (s[4] - w[1]),
-        thrust * bz - cfg.g - cfg.drag_z * (s[5] - w[2]),
-        (rc - r) / cfg.tau_attitude,
-        (pc - p) / cfg.tau_attitude,
+        thrust * bx - (xx * dx + yx * dy + bx * dz),
+        thrust * by - (xy * dx + yy * dy + by * dz),
+        thrust * bz - cfg.g - (xz * dx + yz * dy + bz * dz),
+        max(-rmax, min(rmax, (rc - r) / cfg.tau_attitude)),
+        max(-rmax, min(rmax, (pc - p) / cfg.tau_attitude)),
         yd,
     ]
 
@@ -402,86 +461,3 @@ def camera_pose(T_WB: np.ndarray, gimbal: GimbalState, mount: _quad.CameraMountC
     R_BG = gimbal.R_BG if mount.mount == "gimbal" else np.eye(3)
     T_BG = frames.make_T(R_BG, np.asarray(mount.p_BG, dtype=float))
     return np.asarray(T_WB, dtype=float) @ T_BG @ frames.make_T(_quad.R_GC(mount))
-
-
-# --------------------------------------------------------------------------- touchdown
-
-
-class DeckLike(Protocol):
-    """What touchdown needs of the platform's deck (``scenes.scenario.PlatformConfig`` fits)."""
-
-    deck_size: tuple[float, float]   # [m] length (along P x) and width (along P y)
-    deck_height: float               # [m] deck top above the ground (P's origin)
-
-
-@dataclass(frozen=True, eq=False)
-class Touchdown:
-    """A contact and its classification.
-
-    on_deck: the gear met the deck top (else the ground, beside the platform);
-    success: every limit held; reasons: why not (empty on success).
-    offset_P (2,) [m]: body origin relative to the tag/deck centre in P (x forward,
-    y left); v_rel_W (3,) [m/s]: body velocity relative to the deck point below it;
-    descent_speed = -v_rel_z [m/s]; horizontal_speed [m/s]; tilt [rad]; roll,
-    pitch [rad]; yaw_rel [rad]: body yaw relative to the platform heading;
-    penetration [m]: how far the gear is below the surface (integration step).
-    """
-
-    t: float
-    on_deck: bool
-    success: bool
-    reasons: tuple[str, ...]
-    offset_P: np.ndarray
-    v_rel_W: np.ndarray
-    descent_speed: float
-    horizontal_speed: float
-    tilt: float
-    roll: float
-    pitch: float
-    yaw_rel: float
-    penetration: float
-
-
-def detect_touchdown(state: QuadState, platform: PlatformState, deck: DeckLike,
-                     cfg: TouchdownConfig = TouchdownConfig()) -> Touchdown | None:
-    """Contact of the quadrotor's gear with the deck (or the ground), or None.
-
-    ``platform`` gives P's pose (origin on the ground under the deck centre,
-    heading ``theta``) and motion (speed ``v`` along the heading, yaw rate
-    ``omega``); the deck top is ``deck.deck_height`` above P's origin.
-    """
-    c, s = math.cos(platform.theta), math.sin(platform.theta)
-    d = np.array([state.p_W[0] - platform.x, state.p_W[1] - platform.y])
-    off = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
-    half_l, half_w = 0.5 * deck.deck_size[0], 0.5 * deck.deck_size[1]
-    over_deck = bool(abs(off[0]) <= half_l and abs(off[1]) <= half_w)
-    bottom = state.p_W[2] - cfg.gear_height
-    surface = deck.deck_height if over_deck else 0.0
-    if bottom > surface:
-        return None
-    # Deck-point velocity: v e_theta + omega x r (r from P's origin to the point).
-    v_deck = np.array([platform.v * c - platform.omega * d[1], platform.v * s + platform.omega * d[0], 0.0])
-    v_rel = np.asarray(state.v_W) - v_deck
-    descent = float(-v_rel[2])
-    horiz = float(math.hypot(v_rel[0], v_rel[1]))
-    tilt = state.tilt
-    reasons = []
-    if not over_deck:
-        reasons.append(f"off the deck: centre at ({off[0]:+.2f}, {off[1]:+.2f}) m in P, deck is "
-                       f"{deck.deck_size[0]:.2f} x {deck.deck_size[1]:.2f} m")
-    elif abs(off[0]) > half_l - cfg.edge_margin or abs(off[1]) > half_w - cfg.edge_margin:
-        reasons.append(f"on the deck edge: centre at ({off[0]:+.2f}, {off[1]:+.2f}) m, less than "
-                       f"{cfg.edge_margin:.2f} m inside")
-    if descent > cfg.max_descent_speed:
-        reasons.append(f"too hard: descent {descent:.2f} m/s > {cfg.max_descent_speed:.2f} m/s")
-    if horiz > cfg.max_horizontal_speed:
-        reasons.append(f"sliding: horizontal relative speed {horiz:.2f} m/s > {cfg.max_horizontal_speed:.2f} m/s")
-    if tilt > math.radians(cfg.max_tilt_deg):
-        reasons.append(f"tilted: {math.degrees(tilt):.1f} deg > {cfg.max_tilt_deg:.1f} deg")
-    off.setflags(write=False)
-    v_rel.setflags(write=False)
-    return Touchdown(t=state.t, on_deck=bool(over_deck), success=not reasons, reasons=tuple(reasons), offset_P=off,
-                     v_rel_W=v_rel, descent_speed=descent, horizontal_speed=horiz, tilt=tilt,
-                     roll=float(state.rpy[0]), pitch=float(state.rpy[1]),
-                     yaw_rel=float(frames.wrap_angle(state.rpy[2] - platform.theta)),
-                     penetration=float(surface - bottom))

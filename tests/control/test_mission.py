@@ -1,5 +1,7 @@
 """Mission state machine transitions (the closed loop that drives it is tested in tests/eval/test_loop.py)."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -64,10 +66,15 @@ def test_landing_aborts_on_large_error_and_lost_target():
     m.update(MissionInput(0.0, True, True, position_error=0.2))
     assert m.mode == "land"
     m.update(MissionInput(0.05, True, True, position_error=1.3))
-    assert m.mode == "track" and "go around" in m.log[-1].reason
+    assert m.mode == "go-around" and "go around" in m.log[-1].reason
+    s = MissionState(mode="land", mode_since=0.0, seen_since=0.0, last_seen=0.0)
+    s, why = mission_step(s, MissionInput(0.5, False, True, 0.1), CFG)
+    assert s.mode == "land"                                   # unseen 0.5 s: not yet
+    s, why = mission_step(s, MissionInput(0.55, False, True, 0.1), CFG)
+    assert s.mode == "go-around" and "unseen for 0.55 s" in why
     s = MissionState(mode="land", mode_since=0.0, seen_since=0.0, last_seen=0.0)
     s, why = mission_step(s, MissionInput(1.2, False, True, 0.1), CFG)
-    assert s.mode == "recover" and "lost" in why
+    assert s.mode == "recover" and "lost" in why              # (a mission that skipped the 0.5 s check)
     s = MissionState(mode="land", mode_since=0.0, seen_since=0.0, last_seen=0.0)
     s, why = mission_step(s, MissionInput(0.1, True, False, 0.1), CFG)
     assert s.mode == "recover" and "estimate" in why
@@ -77,9 +84,10 @@ def test_landing_aborts_on_large_error_and_lost_target():
                                  "PlantConfig", "WindConfig", "GimbalConfig", "TouchdownConfig"])
 def test_configs_round_trip_through_toml(cls):
     import alight.control as C
+    import alight.scenes.contact as T
     import alight.scenes.plant as P
     from alight.config import dumps_toml, loads_toml
-    klass = getattr(C, cls, None) or getattr(P, cls)
+    klass = getattr(C, cls, None) or getattr(P, cls, None) or getattr(T, cls)
     cfg = klass()
     assert loads_toml(klass, dumps_toml(cfg)) == cfg
 
@@ -93,3 +101,24 @@ def test_touchdown_is_terminal_and_every_transition_has_a_reason():
     assert all(tr.reason for tr in m.log)
     s, why = mission_step(MissionState(), MissionInput(0.0, False, False), CFG)
     assert s.mode == "discover" and why == ""
+
+
+def test_go_around_climbs_reacquires_and_counts_attempts():
+    cfg = MissionConfig(max_landing_attempts=2)
+    s = MissionState(mode="go-around", mode_since=10.0, seen_since=None, last_seen=9.0, attempts=1)
+    # neither a dropped estimate nor 1 s unseen ends it; too low or unseen: keep climbing
+    s, why = mission_step(s, MissionInput(11.0, False, False, altitude=1.5), cfg)
+    assert s.mode == "go-around" and why == ""
+    s, why = mission_step(s, MissionInput(11.5, True, True, altitude=2.0), cfg)
+    assert s.mode == "go-around"
+    s, why = mission_step(s, MissionInput(12.0, True, True, altitude=2.8), cfg)
+    assert s.mode == "track" and "re-acquired" in why and "1 of 2" in why
+    # the second attempt is the last: after it the mission tracks and lands no more
+    s, why = mission_step(replace(s, mode_since=0.0, seen_since=11.5), MissionInput(12.05, True, True, 0.1), cfg)
+    assert s.mode == "land" and s.attempts == 2 and "attempt 2 of 2" in why
+    s, _ = mission_step(replace(s, mode="track", mode_since=0.0), MissionInput(12.1, True, True, 0.1), cfg)
+    assert s.mode == "track"
+    # a go-around that never sees the tag again recovers after its timeout
+    g = MissionState(mode="go-around", mode_since=0.0, last_seen=0.0)
+    g, why = mission_step(g, MissionInput(5.05, False, False, altitude=3.0), cfg)
+    assert g.mode == "recover" and "not re-acquired within 5.0 s" in why

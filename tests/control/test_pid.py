@@ -113,7 +113,7 @@ def test_gains_validate_through_config():
 
 # ----------------------------------------------------------------- attitude conversion
 
-NODRAG = PositionControllerConfig(drag_xy=0.0, drag_z=0.0)
+NODRAG = PositionControllerConfig(drag_xy=0.0, drag_z=0.0, drag_quad_xy=0.0, drag_quad_z=0.0)
 
 
 def test_hover_and_signs_of_roll_and_pitch():
@@ -133,7 +133,9 @@ def test_thrust_vector_round_trip_and_quadrotor_convention(a, yaw, v):
     cfg = PositionControllerConfig()
     c = attitude_from_acceleration(a, yaw, v, cfg)
     thrust_W = c.thrust * rpy_to_R(c.roll, c.pitch, c.yaw)[:, 2]
-    drag = np.array([cfg.drag_xy, cfg.drag_xy, cfg.drag_z]) * np.asarray(v)
+    v = np.asarray(v, dtype=float)
+    kxy = cfg.drag_xy + cfg.drag_quad_xy * math.hypot(v[0], v[1])
+    drag = np.array([kxy, kxy, cfg.drag_z + cfg.drag_quad_z * abs(v[2])]) * v
     np.testing.assert_allclose(thrust_W, np.asarray(a) + [0, 0, G] + drag, atol=1e-12)
     # The attitude of scenes.quadrotor's construction (no drag there; within both
     # tilt limits here): one geometry, ``yaw`` the Z-Y-X Euler yaw (what the plant's
@@ -148,7 +150,8 @@ def test_thrust_vector_round_trip_and_quadrotor_convention(a, yaw, v):
 
 
 def test_tilt_and_thrust_are_limited():
-    cfg = PositionControllerConfig(max_tilt_deg=30.0, thrust_max=12.0, drag_xy=0.0, drag_z=0.0)
+    cfg = PositionControllerConfig(max_tilt_deg=30.0, thrust_max=12.0, drag_xy=0.0, drag_z=0.0, drag_quad_xy=0.0,
+                                   drag_quad_z=0.0)
     c = attitude_from_acceleration([20.0, 0.0, 5.0], 0.0, cfg=cfg)
     assert c.tilt == pytest.approx(math.radians(30.0))
     assert c.thrust == 12.0                 # |t| = 14.81 / cos 30 deg = 17.1, clamped
@@ -173,3 +176,19 @@ def test_position_controller_tracks_a_5mps_target_in_the_plant():
         errs.append(np.linalg.norm(target((k + 1) * dt).point_W(off) - q.p_W))
     assert max(errs[-200:]) < 0.05          # within 5 cm after 8 s
     assert max(errs) < 1.6                  # no large overshoot on the way (start error 1.2 m)
+
+
+@pytest.mark.parametrize("speed", [2.0, 6.0, 10.0, 14.0, 20.0, 22.0])
+def test_identified_drag_holds_the_plants_steady_level_flight_tilt(speed):
+    # The flight software's world-frame drag (a fit) against the plant's body-frame
+    # drag: the tilt each needs to hold ``speed`` level in still air, within 1 deg.
+    from alight.scenes.plant import PlantConfig
+    plant = PlantConfig()
+    d = plant.drag
+    lo, hi = 0.0, 1.5
+    for _ in range(100):   # bisection on the plant's x_B balance (scenes.plant.calibrate_drag)
+        t = 0.5 * (lo + hi)
+        u = speed * math.cos(t)
+        lo, hi = (t, hi) if (d.lin_xy + d.quad_xy * u) * u > G * math.sin(t) else (lo, t)
+    c = attitude_from_acceleration([0.0, 0.0, 0.0], 0.0, [speed, 0.0, 0.0])
+    assert math.degrees(abs(c.pitch - t)) < 1.0

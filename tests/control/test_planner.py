@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from alight.control import planner as planner_mod
 from alight.config import ConfigError, from_dict
 from alight.control.planner import (
     LandingFrame,
@@ -21,7 +22,7 @@ from alight.control.planner import (
     solve_slsqp,
 )
 
-NO_DRAG = PlannerConfig(drag_x=0.0, drag_z=0.0)
+NO_DRAG = PlannerConfig(drag_x=0.0, drag_x_quad=0.0, drag_z=0.0)
 SMALL = PlannerConfig(n_steps=12)          # SLSQP comparisons: dense SLSQP is slow at N = 50
 
 
@@ -70,15 +71,17 @@ def assert_feasible(plan, req, cfg, tol=1e-6):
 def test_exact_flow_matches_fine_integration_and_its_jacobians():
     cfg = PlannerConfig()
     x0, u, dt, vp = np.array([0.3, -1.0, 4.0, -0.5]), np.array([11.0, 0.3]), 0.1, 4.0
-    # reference: 10 000 Euler sub-steps of the ODE
+    # reference: 10 000 Euler sub-steps of the ODE (the drag linearised about vp, module doc)
+    q = cfg.drag_x_quad
+    c, d0 = cfg.drag_x + 2 * q * vp, (cfg.drag_x + q * vp) * vp
     x = x0.copy()
     h = dt / 10000
     for _ in range(10000):
-        xd = np.array([x[1], u[0] * math.sin(u[1]) - cfg.drag_x * (x[1] + vp),
+        xd = np.array([x[1], u[0] * math.sin(u[1]) - d0 - c * x[1],
                        x[3], u[0] * math.cos(u[1]) - cfg.g - cfg.drag_z * x[3]])
         x = x + h * xd
     np.testing.assert_allclose(shoot(x0, u, dt, vp, cfg), x, atol=1e-5)
-    A, B = shoot_jacobians(u, dt, cfg)
+    A, B = shoot_jacobians(u, dt, cfg, vp)
     eps = 1e-6
     for i in range(4):
         d = np.zeros(4); d[i] = eps
@@ -88,6 +91,20 @@ def test_exact_flow_matches_fine_integration_and_its_jacobians():
         d = np.zeros(2); d[j] = eps
         np.testing.assert_allclose((shoot(x0, u + d, dt, vp, cfg) - shoot(x0, u - d, dt, vp, cfg)) / (2 * eps),
                                    B[:, j], atol=1e-8)
+
+
+@pytest.mark.parametrize("vp", [0.0, 6.0, -14.0, 14.0])
+def test_planner_drag_is_the_quadratic_drag_linearised_at_the_platform_speed(vp):
+    cfg = PlannerConfig()
+    def drag(va):   # the plant's horizontal drag on the air speed (level flight)
+        return (cfg.drag_x + cfg.drag_x_quad * abs(va)) * va
+    acc = [planner_mod._accel(xd, 0.0, 0.0, 0.0, vp, cfg.drag_x, cfg.drag_x_quad, cfg.drag_z, cfg.g, math)[0]
+           for xd in (0.0, 1e-4, -1e-4, 2.0)]
+    assert -acc[0] == pytest.approx(drag(vp), abs=1e-12)                       # value at xdot = 0
+    slope = (drag(vp + 1e-4) - drag(vp - 1e-4)) / 2e-4
+    assert -(acc[1] - acc[2]) / 2e-4 == pytest.approx(slope, rel=1e-6, abs=3e-6)   # and slope (|va| kinks at 0)
+    # at a 2 m/s relative speed the linearisation is within q * 2^2 of the drag
+    assert abs(-acc[3] - drag(vp + 2.0)) <= cfg.drag_x_quad * 4.0 + 1e-12
 
 
 def test_aligned_constant_speed_descent_has_zero_cost(planner_nodrag):

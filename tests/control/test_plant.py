@@ -1,4 +1,4 @@
-"""Quadrotor plant: closed-form flights, attitude response, limits, wind, gimbal, touchdown."""
+"""Quadrotor plant: closed-form flights, attitude response, limits, wind, gimbal, drag calibration."""
 
 import math
 
@@ -9,26 +9,23 @@ from hypothesis import strategies as st
 
 from alight.control import AttitudeCommand
 from alight.frames import rpy_to_R
-from alight.scenes.motion import PlatformState
 from alight.scenes.plant import (
     GimbalConfig,
     PlantConfig,
     QuadState,
-    TouchdownConfig,
     Wind,
     WindConfig,
     camera_pose,
-    detect_touchdown,
+    derivative,
     gimbal_state,
     gust_step,
     limit_tilt,
     step,
 )
 from alight.scenes.quadrotor import CameraMountConfig
-from alight.scenes.scenario import PlatformConfig
 
 G = 9.81
-NO_DRAG = PlantConfig(drag_xy=0.0, drag_z=0.0)
+NO_DRAG = PlantConfig(drag_xy=0.0, drag_z=0.0, drag_quad_xy=0.0)
 
 
 def fly(state, cmd, seconds, dt=0.01, cfg=PlantConfig(), wind=(0.0, 0.0, 0.0)):
@@ -57,7 +54,7 @@ def test_free_fall_without_drag_is_parabolic():
 
 
 def test_free_fall_with_linear_drag_matches_closed_form():
-    cfg = PlantConfig(drag_z=0.2)
+    cfg = PlantConfig(drag_z=0.2, drag_quad_xy=0.0)   # linear only (no quadratic part)
     c = cfg.drag_z
     traj = fly(QuadState.hover([0.0, 0.0, 50.0]), AttitudeCommand(0.0, 0.0, 0.0), 2.0, cfg=cfg)
     for s in traj[::25]:
@@ -129,7 +126,7 @@ def test_substeps_make_the_step_size_irrelevant():
 
 
 def test_constant_wind_drags_a_level_hover():
-    cfg = PlantConfig(drag_xy=0.5)
+    cfg = PlantConfig(drag_xy=0.5, drag_quad_xy=0.0)
     w = (3.0, -1.0, 0.0)
     s = fly(QuadState.hover([0, 0, 10]), AttitudeCommand(0, 0, G), 2.0, cfg=cfg, wind=w)[-1]
     expected = np.array(w[:2]) * (1 - math.exp(-0.5 * 2.0))
@@ -179,62 +176,51 @@ def test_gimbal_saturates_and_reports_the_residual_tilt():
     np.testing.assert_allclose(R_chain[:, 2], (R_WB @ g.R_BG)[:, 2], atol=1e-12)
 
 
-# ----------------------------------------------------------------- touchdown
+# ----------------------------------------------------------------- drag calibration
 
-DECK = PlatformConfig(deck_size=(1.2, 1.0), deck_height=0.5)
-TD = TouchdownConfig(gear_height=0.2, max_descent_speed=1.0, max_horizontal_speed=1.0, max_tilt_deg=20.0,
-                     edge_margin=0.1)
-
-
-def platform(theta=0.0, v=5.0, omega=0.0):
-    return PlatformState(t=3.0, x=10.0, y=-2.0, theta=theta, v=v, omega=omega)
-
-
-def quad_on(ps, off_P=(0.0, 0.0), z=0.69, v_rel=(0.0, 0.0, -0.5), rpy=(0.0, 0.0, 0.0)):
-    c, s = math.cos(ps.theta), math.sin(ps.theta)
-    p = [ps.x + c * off_P[0] - s * off_P[1], ps.y + s * off_P[0] + c * off_P[1], z]
-    v = [ps.v * c + v_rel[0], ps.v * s + v_rel[1], v_rel[2]]
-    return QuadState(ps.t, p, v, rpy)
+def _level_cruise(cfg, speed, seconds=60.0):
+    """Fly along +x pitched forward at max tilt, the thrust holding the height (the
+    vertical acceleration is affine in the thrust: solved from two derivatives, with a
+    P term on the vertical speed); return the final state."""
+    th = math.radians(cfg.max_tilt_deg)
+    s = QuadState(0.0, [0.0, 0.0, 100.0], [speed, 0.0, 0.0], (0.0, th, 0.0), G)
+    for _ in range(int(seconds / 0.01)):
+        a0, a1 = (derivative(s, AttitudeCommand(0.0, th, T), cfg)[5] for T in (0.0, 1.0))
+        thrust = (-2.0 * s.v_W[2] - a0) / (a1 - a0)
+        s = step(s, AttitudeCommand(0.0, th, thrust, yaw=0.0), 0.01, cfg)
+    return s
 
 
-def test_no_contact_above_the_deck():
-    assert detect_touchdown(quad_on(platform(), z=0.71), platform(), DECK, TD) is None
+@pytest.mark.parametrize("v0", [5.0, 30.0])
+def test_drag_calibration_reproduces_the_airframes_top_speed_at_max_tilt(v0):
+    cfg = PlantConfig()   # DJI M100: 22 m/s at 35 deg
+    s = _level_cruise(cfg, v0)
+    assert abs(s.v_W[2]) < 1e-3 and s.rpy[1] == pytest.approx(math.radians(35.0), abs=1e-6)
+    assert s.v_W[0] == pytest.approx(cfg.max_speed_xy, abs=0.01)     # from below and from above
+    assert s.thrust < cfg.thrust_max
 
 
-def test_soft_centred_landing_on_a_moving_deck_succeeds():
-    ps = platform(theta=0.6)
-    td = detect_touchdown(quad_on(ps, off_P=(0.1, -0.05), rpy=(0.0, 0.1, 0.7)), ps, DECK, TD)
-    assert td is not None and td.on_deck and td.success and td.reasons == ()
-    np.testing.assert_allclose(td.offset_P, [0.1, -0.05], atol=1e-12)
-    assert td.descent_speed == pytest.approx(0.5)
-    assert td.horizontal_speed == pytest.approx(0.0, abs=1e-12)   # moving with the deck
-    assert td.yaw_rel == pytest.approx(0.1)
-    assert td.penetration == pytest.approx(0.01)
+def test_drag_calibration_closed_form_and_airspeed():
+    cfg = PlantConfig()
+    d = cfg.drag
+    th, v = math.radians(35.0), 22.0
+    vx = v * math.cos(th)
+    assert (d.lin_xy + d.quad_xy * vx) * vx == pytest.approx(G * math.sin(th), rel=1e-12)
+    assert d.quad_z == pytest.approx(1.5 * d.quad_xy) and d.lin_xy == 0.1
+    # drag acts on the air speed: flying with the wind at its speed there is none
+    s = QuadState.hover([0.0, 0.0, 10.0], v_W=[8.0, -3.0, 0.0])
+    wind = (8.0, -3.0, 0.0)
+    nxt = step(s, AttitudeCommand(0.0, 0.0, G), 0.5, cfg, wind)
+    np.testing.assert_allclose(nxt.v_W, s.v_W, atol=1e-12)
+    # a slower airframe is more draggy; an override is taken as given
+    assert PlantConfig(max_speed_xy=15.0).drag.quad_xy > d.quad_xy
+    assert PlantConfig(drag_quad_xy=0.0).drag.quad_z == 0.0
+    with pytest.raises(ValueError, match="drag_xy"):
+        PlantConfig(drag_xy=2.0)
 
 
-@pytest.mark.parametrize("kwargs, word", [
-    ({"v_rel": (0.0, 0.0, -1.5)}, "too hard"),
-    ({"rpy": (0.0, math.radians(25.0), 0.0)}, "tilted"),
-    ({"v_rel": (1.2, 0.5, -0.3)}, "sliding"),
-    ({"off_P": (0.55, 0.0)}, "edge"),
-])
-def test_failed_touchdowns_say_why(kwargs, word):
-    ps = platform()
-    td = detect_touchdown(quad_on(ps, **kwargs), ps, DECK, TD)
-    assert td is not None and td.on_deck and not td.success
-    assert len(td.reasons) == 1 and word in td.reasons[0]
-
-
-def test_missing_the_deck_lands_on_the_ground():
-    ps = platform()
-    assert detect_touchdown(quad_on(ps, off_P=(0.0, 0.8), z=0.5), ps, DECK, TD) is None   # beside, in the air
-    td = detect_touchdown(quad_on(ps, off_P=(0.0, 0.8), z=0.19), ps, DECK, TD)
-    assert td is not None and not td.on_deck and not td.success and "off the deck" in td.reasons[0]
-
-
-def test_turning_deck_velocity_includes_rotation():
-    ps = platform(theta=0.0, v=0.0, omega=1.0)
-    # 0.4 m ahead of the turn centre the deck moves left at 0.4 m/s
-    q = QuadState(ps.t, [ps.x + 0.4, ps.y, 0.69], [0.0, 0.4, -0.3])
-    td = detect_touchdown(q, ps, DECK, TD)
-    assert td.horizontal_speed == pytest.approx(0.0, abs=1e-12) and td.success
+def test_attitude_rate_is_limited():
+    cfg = PlantConfig()
+    s = step(QuadState.hover([0.0, 0.0, 10.0]), AttitudeCommand(0.0, math.radians(35.0), G), 0.01, cfg)
+    # tau = 0.1 s would start at 350 deg/s; the M100 limit is 300 deg/s (binding for the first 5 deg)
+    assert math.degrees(s.rpy[1]) == pytest.approx(300.0 * 0.01, rel=1e-9)

@@ -207,15 +207,20 @@ def test_smoke_campaign_in_process(smoke):
     assert (out / "trials.parquet").is_file() and (out / "campaign.toml").is_file() and (out / "base.toml").is_file()
     assert config.loads_toml(cp.CampaignConfig, (out / "campaign.toml").read_text()) == cp.load_campaign("smoke")[0]
     geo = [r for r in rows if r["part"] == "geometric"]
-    # 3 m/s lands, 9 m/s touches down too tilted (the smoke preset's comment says so)
+    # 3 m/s lands; at 24 m/s the platform outruns the airframe (the smoke preset's comment says so)
     assert all(r["landed"] == "True" for r in geo if r["scenario.platform.motion.speed"] == "3.0")
-    assert {r["failure_mode"] for r in geo if r["scenario.platform.motion.speed"] == "9.0"} == {"tilted"}
+    fast = [r for r in geo if r["scenario.platform.motion.speed"] == "24.0"]
+    assert len(fast) == 4 and {r["failure_mode"] for r in fast} <= {"lost-target", "timeout"}
+    assert all(r["landed"] == "False" and float(r["sim_time_s"]) == 20.0 for r in fast)
     for r in geo:
         m = json.loads((out / "trials" / r["key"] / "metrics.json").read_text())
         assert r["landed"] == str(m["landed"]) and float(r["detection_rate"]) == m["detection_rate"]
         assert r["sun_elevation_deg"] == r["scenario.sun.elevation_deg"] and m["tag_view"] is None
         assert "wall_time_s" not in m   # timings live in run.json
-        assert float(r["touchdown_offset_m"]) == m["touchdown"]["offset_from_tag_m"]
+        if r["landed"] == "True":
+            assert float(r["touchdown_offset_m"]) == m["touchdown"]["offset_from_tag_m"]
+        else:   # no touchdown: no touchdown columns
+            assert r["touchdown_offset_m"] == "" and "touchdown" not in m
     ren = next(r for r in rows if r["part"] == "rendered")
     tv = json.loads((out / "trials" / ren["key"] / "metrics.json").read_text())["tag_view"]
     assert tv["frames"] == int(ren["camera_frames"]) and sum(tv["bin_visible"]) == tv["visible_frames"] > 50
@@ -263,7 +268,7 @@ def test_the_refly_command_reproduces_the_trial(smoke, tmp_path):
     out, _ = smoke
     rows = {r["key"]: r for r in _table(out, drop=())}
     md = (out / "report.md").read_text()
-    for key in (next(k for k, r in rows.items() if r["failure_mode"] == "tilted"),
+    for key in (next(k for k, r in rows.items() if r["part"] == "geometric" and r["landed"] == "False"),
                 next(k for k, r in rows.items() if r["part"] == "rendered")):
         cmd = next(line for line in md.splitlines() if f"trials/{key}/config.toml" in line)
         argv = cmd[cmd.index("alight land"):].rstrip(" |").split()[1:]

@@ -1,9 +1,10 @@
 """The closed loop (eval/loop.py): its steps, a truth-fed landing, and the regression trajectories.
 
 The regression files in tests/eval/regression/ guard the loop's arithmetic.
-fast-geometric.csv was recorded before the loop was split into steps (commit 47666d2, seed
-0) and is still flown as then: ``_AS_RECORDED`` sets the idealisations of that time
-(perfect navigation, the constant 5 cm measurement noise). default.csv is the rendered
+fast-geometric.csv (seed 0) is flown with the idealisations of its first recording (commit
+47666d2, before the loop was split into steps): ``_AS_RECORDED`` sets perfect navigation
+and the constant 5 cm measurement noise; both files were re-recorded when issue 12 changed
+the physics by design (DJI M100 airframe, body-frame drag, contact touchdown). default.csv is the rendered
 default scenario with the honest defaults (physical camera, delivered images, GNSS
 navigation), re-recorded when those defaults changed the flight by design (default.json
 says when). The geometric loop is pure numpy/CasADi arithmetic and must agree row by row
@@ -225,3 +226,67 @@ def test_gnss_bias_moves_quadrotor_and_target_estimates_together():
     assert np.sqrt(np.mean(np.sum(rel ** 2, axis=1))) < 0.2         # ... and cancelled in the relative estimate
     nees = [r.nees_pos for r in rows if not math.isnan(r.nees_pos)]
     assert nees and np.mean(nees) < 10.0                            # scored in the navigation frame: not absurd
+
+
+class _HidingCamera:
+    """The scenario's geometric camera with the tag hidden (occluded: no detection) over
+    ``[t0, t1)`` [s] of capture time."""
+
+    def __init__(self, inner, t0: float, t1: float):
+        self.inner, self.t0, self.t1 = inner, t0, t1
+        self.label, self.rendered = inner.label, inner.rendered
+
+    def capture(self, world, seed):
+        frame = self.inner.capture(world, seed)
+        if self.t0 <= world.t < self.t1:
+            fd = dataclasses.replace(frame.detections, detections=(), chosen=None)
+            frame = dataclasses.replace(frame, detections=fd)
+        return frame
+
+
+def _geometric_loop(cfg, hide=None):
+    import numpy as np
+
+    from alight.eval.loop import make_camera
+
+    rng_cam = np.random.default_rng(np.random.SeedSequence(cfg.seed).spawn(3)[0])
+    cam = make_camera(cfg, rng_cam)
+    return ClosedLoop(cfg, camera=cam if hide is None else _HidingCamera(cam, *hide))
+
+
+def test_a_go_around_when_the_tag_is_hidden_while_landing_and_the_second_attempt_lands(tmp_path):
+    cfg = load_scenario("fast-geometric")
+    clear = _geometric_loop(cfg).run()
+    t_land = next(tr.t for tr in clear.transitions if tr.to_mode == "land")
+    assert clear.touchdown.success and not any(tr.to_mode == "go-around" for tr in clear.transitions)
+    # hide the tag from 1 s into the descent for 1.5 s: unseen 0.5 s later the mission aborts
+    res = _geometric_loop(cfg, hide=(t_land + 1.0, t_land + 2.5)).run()
+    modes = [(tr.from_mode, tr.to_mode) for tr in res.transitions]
+    first = modes.index(("land", "go-around"))
+    assert modes[first:first + 3] == [("land", "go-around"), ("go-around", "track"), ("track", "land")]
+    ga = res.transitions[first]
+    assert "unseen" in ga.reason and t_land + 1.5 <= ga.t <= t_land + 1.5 + 0.1
+    # it climbed back to the go-around height before re-acquiring, then landed
+    back = res.transitions[first + 1]
+    assert back.t >= t_land + 2.5
+    rows = [r for r in res.rows if ga.t <= r.t <= back.t]
+    assert max(r.z - r.target_z for r in rows) >= cfg.mission.go_around_height_m - cfg.mission.altitude_tol_m
+    assert res.status == "touchdown" and res.touchdown.success
+    assert sum(tr.to_mode == "land" for tr in res.transitions) == 2
+
+
+def test_a_circle_platform_landing_in_the_geometric_loop_lands():
+    # 10 m/s on a 30 m circle (0.33 rad/s): the 2-D plan along the heading, the lateral
+    # axis and the turn's centripetal feed-forward to the PID; the contact physics decides
+    from alight.config import replace_path
+
+    cfg = replace_path(replace_path(replace_path(load_scenario("fast-geometric"), "scenario.platform.motion.profile",
+                                                 "circle"), "scenario.platform.motion.speed", 10.0),
+                       "scenario.platform.motion.turn_radius", 30.0)
+    res = ClosedLoop(cfg).run()
+    td = res.touchdown
+    assert res.status == "touchdown" and td.success and td.failure_mode is None
+    assert float(np.linalg.norm(td.offset_P)) < 0.2 and td.settle_time_s is not None
+    # the platform turned through a good part of the circle meanwhile
+    heading = np.unwrap([r.target_theta for r in res.rows])
+    assert heading[-1] - heading[0] == pytest.approx(10.0 / 30.0 * res.t_end, rel=0.01)

@@ -1,0 +1,339 @@
+"""Touchdown that physics decides: landing-gear contact with the moving deck.
+
+The flight plant (:mod:`alight.scenes.plant`) has no ground. When a foot of the landing
+gear first reaches the deck top (or, beside the platform, the ground), the closed loop
+hands the vehicle to :func:`settle`, which simulates it as a rigid body until it rests
+on the deck or fails:
+
+Rigid body
+    Mass ``plant.mass_kg``, principal inertia ``plant.inertia_kgm2`` (body axes), CoM at
+    the body origin. Forces: gravity, the thrust along z_B (decaying from its last value
+    to the landing controller's contact thrust with the motors' time constant
+    ``motor_tau_s``), the plant's body-frame drag on the air velocity (the wind held at
+    its value at contact) and the feet's contact forces. Torques: the contacts' and the
+    autopilot's attitude loop, levelling roll and pitch (PD with the plant's attitude
+    time constant, ``wn = 1 / tau_attitude``, critically damped), its authority scaled by
+    the thrust left (``min(1, thrust / g)``: a cut motor steers nothing). Semi-implicit
+    Euler at ``rate_hz`` (2 kHz: 40x the gear's vertical natural frequency, stable).
+
+Gear and contact
+    Four feet at ``(+-gear_half_length, +-gear_half_width, -gear_height)`` in B (a skid
+    gear's ends). A foot below the surface under it (the deck top if it is over the deck's
+    outline, else the ground) feels a spring-damper normal force ``N = max(0, k d + c
+    d')`` (d: penetration) and regularised Coulomb friction ``-mu N u / sqrt(|u|^2 +
+    eps^2)`` against its velocity ``u`` relative to the deck point under it (the deck's
+    speed, heading and yaw rate from the platform's motion, advanced every step: a
+    braking or turning deck drags the vehicle). The regularisation lets a vehicle under a
+    steady sideways load creep at ``eps * load / (mu N)`` (mm/s here), not stick.
+
+Outcome (:class:`Touchdown`)
+    Success: all four feet in contact, the body's velocity relative to the deck below
+    ``settle_speed`` and its rate below ``settle_rate_deg`` for ``settle_hold_s``, with
+    every foot inside the deck outline. Failures, each named (``failure_mode``):
+    ``missed the deck`` (first contact with the ground), ``too hard`` / ``too fast
+    sideways`` (first-contact speed relative to the deck past the gear's stated limits),
+    ``tipped over`` (roll or pitch relative to the deck past the tip-over angle of the
+    gear geometry, ``atan(half track / gear_height)``, by ``tip_margin_deg``: the CoM
+    clearly beyond the feet), ``off the edge`` (a foot over the
+    edge at rest, or below the deck top: fallen off), ``bounced off`` (no foot in contact
+    for ``bounce_s`` after the first), ``did not settle`` (within ``max_settle_s``). There
+    is no tilt-to-the-horizon rule: a vehicle leaning forward to hold its speed against
+    drag lands if its gear and the deck's friction hold it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import frames
+from ..config import configclass, param
+from . import motion as _motion
+from .motion import PlatformState
+
+__all__ = ["TouchdownConfig", "Touchdown", "DeckLike", "feet_B", "tip_over_angles", "first_contact", "settle"]
+
+
+@configclass
+class TouchdownConfig:
+    """Landing gear, contact and settling (DJI M100-class skid gear; DJI publishes neither
+    the gear's geometry nor its limits, so every number is chosen and says so)."""
+
+    gear_height: float = param(0.2, gt=0.0, le=2.0, doc="[m] body origin (CoM) to the feet (chosen, M100-class gear)")
+    gear_half_length: float = param(0.16, gt=0.0, le=2.0, doc="[m] feet's half spacing along body x (chosen)")
+    gear_half_width: float = param(0.19, gt=0.0, le=2.0, doc="[m] feet's half spacing along body y (chosen)")
+    stiffness_n_per_m: float = param(1500.0, gt=0.0, le=1e6,
+                                     doc="[N/m] per foot (chosen: 5 mm static deflection at 2.9 kg)")
+    damping_ns_per_m: float = param(20.0, ge=0.0, le=1e5, doc="[N s/m] per foot (chosen: damping ratio ~0.25)")
+    friction_mu: float = param(0.6, ge=0.0, le=3.0,
+                               doc="foot-deck Coulomb friction (chosen: rubber feet on a painted steel deck, 0.5-0.8)")
+    friction_eps: float = param(0.01, gt=0.0, le=1.0, doc="[m/s] friction regularisation speed (chosen)")
+    max_descent_speed: float = param(1.0, gt=0.0,
+                                     doc="[m/s] gear limit: vertical speed relative to the deck at first contact "
+                                         "(chosen: a firm but safe touchdown for skid gear)")
+    max_horizontal_speed: float = param(1.0, gt=0.0,
+                                        doc="[m/s] gear limit: horizontal speed relative to the deck at first "
+                                            "contact (chosen: above it a skid snags)")
+    motor_tau_s: float = param(0.05, gt=0.0, le=2.0, doc="[s] thrust decay time constant after contact (chosen)")
+    settle_speed: float = param(0.05, gt=0.0, doc="[m/s] at rest: body speed relative to the deck below this")
+    settle_rate_deg: float = param(5.0, gt=0.0, doc="[deg/s] at rest: body rate below this")
+    settle_hold_s: float = param(0.3, gt=0.0, doc="[s] at rest this long")
+    tip_margin_deg: float = param(10.0, ge=0.0, le=45.0,
+                                  doc="[deg] tipped over: roll or pitch relative to the deck past the gear's tip-over "
+                                      "angle by this much (chosen: the CoM clearly beyond the support, no way back)")
+    bounce_s: float = param(0.3, gt=0.0, doc="[s] no foot in contact this long after the first contact: bounced off")
+    max_settle_s: float = param(3.0, gt=0.0, le=60.0, doc="[s] give up settling after this long")
+    rate_hz: float = param(2000.0, ge=500.0, le=100_000.0, doc="[Hz] contact integration rate")
+
+
+class DeckLike:
+    """What touchdown needs of the platform's deck (``scenes.scenario.PlatformConfig``
+    fits): ``deck_size`` [m] (length along P x, width along P y) and ``deck_height`` [m]
+    (deck top above the ground, P's origin), and the deck's ``motion``."""
+
+    deck_size: tuple[float, float]
+    deck_height: float
+
+
+@dataclass(frozen=True, eq=False)
+class Touchdown:
+    """A touchdown: the first contact and how it ended.
+
+    At first contact: on_deck (the first foot met the deck, else the ground); offset_P
+    (2,) [m]: body origin relative to the tag/deck centre in P (x forward, y left);
+    v_rel_W (3,) [m/s]: body velocity relative to the deck point below it;
+    descent_speed = -v_rel_z [m/s]; horizontal_speed [m/s]; tilt [rad] (from vertical);
+    roll, pitch [rad]; yaw_rel [rad] (body yaw relative to the platform heading);
+    penetration [m] (of the lowest foot, one physics step's worth).
+    After it: success; failure_mode (None on success) and reasons (its explanation);
+    settle_time_s (first contact to rest, None unless at rest); peak_force_n [N] (the
+    largest total normal force); rest_offset_P (2,) [m] (offset at the end);
+    t_end [s] (when the verdict was reached).
+    """
+
+    t: float
+    on_deck: bool
+    success: bool
+    reasons: tuple[str, ...]
+    offset_P: np.ndarray
+    v_rel_W: np.ndarray
+    descent_speed: float
+    horizontal_speed: float
+    tilt: float
+    roll: float
+    pitch: float
+    yaw_rel: float
+    penetration: float
+    failure_mode: str | None = None
+    settle_time_s: float | None = None
+    peak_force_n: float = 0.0
+    rest_offset_P: np.ndarray | None = None
+    t_end: float | None = None
+
+
+def feet_B(cfg: TouchdownConfig) -> np.ndarray:
+    """The four feet (4, 3) [m] in B: front-left, front-right, rear-left, rear-right."""
+    lx, ly, h = cfg.gear_half_length, cfg.gear_half_width, cfg.gear_height
+    return np.array([[lx, ly, -h], [lx, -ly, -h], [-lx, ly, -h], [-lx, -ly, -h]])
+
+
+def tip_over_angles(cfg: TouchdownConfig) -> tuple[float, float]:
+    """(roll, pitch) [rad] past which the CoM leaves the support polygon of the feet."""
+    return math.atan2(cfg.gear_half_width, cfg.gear_height), math.atan2(cfg.gear_half_length, cfg.gear_height)
+
+
+def _deck_local(p_W: np.ndarray, ps: PlatformState) -> np.ndarray:
+    """Points (n, 3) in W -> their (x, y) (n, 2) in P."""
+    c, s = math.cos(ps.theta), math.sin(ps.theta)
+    dx, dy = p_W[:, 0] - ps.x, p_W[:, 1] - ps.y
+    return np.column_stack([c * dx + s * dy, -s * dx + c * dy])
+
+
+def _over_deck(off: np.ndarray, deck) -> np.ndarray:
+    return (np.abs(off[:, 0]) <= 0.5 * deck.deck_size[0]) & (np.abs(off[:, 1]) <= 0.5 * deck.deck_size[1])
+
+
+def _deck_velocity(p_W: np.ndarray, ps: PlatformState) -> np.ndarray:
+    """Velocity (n, 3) [m/s] of the deck points under p_W (n, 3): v e_theta + omega x r."""
+    c, s = math.cos(ps.theta), math.sin(ps.theta)
+    rx, ry = p_W[:, 0] - ps.x, p_W[:, 1] - ps.y
+    return np.column_stack([ps.v * c - ps.omega * ry, ps.v * s + ps.omega * rx, np.zeros(len(p_W))])
+
+
+def first_contact(p_W, R_WB, ps: PlatformState, deck, cfg: TouchdownConfig) -> bool:
+    """Whether a foot of a body at ``p_W`` (3,), ``R_WB`` (3, 3) is at or below the surface under it."""
+    f = np.asarray(p_W, dtype=float) + feet_B(cfg) @ np.asarray(R_WB, dtype=float).T
+    surface = np.where(_over_deck(_deck_local(f, ps), deck), deck.deck_height, 0.0)
+    return bool(np.any(f[:, 2] <= surface))
+
+
+def _first_report(q, ps: PlatformState, deck, cfg: TouchdownConfig) -> Touchdown:
+    """The first-contact part of the report (and, past the gear's limits, its verdict)."""
+    p = np.asarray(q.p_W, dtype=float)
+    f = p + feet_B(cfg) @ q.R_WB.T
+    surf = np.where(_over_deck(_deck_local(f, ps), deck), deck.deck_height, 0.0)
+    low = int(np.argmin(f[:, 2] - surf))
+    on_deck = bool(surf[low] > 0.0)
+    off = _deck_local(p[None], ps)[0]
+    v_rel = np.asarray(q.v_W, dtype=float) - _deck_velocity(p[None], ps)[0]
+    descent, horiz = float(-v_rel[2]), float(math.hypot(v_rel[0], v_rel[1]))
+    mode, why = None, ()
+    if not on_deck:
+        mode, why = "missed the deck", (f"missed the deck: centre at ({off[0]:+.2f}, {off[1]:+.2f}) m in P, deck is "
+                                        f"{deck.deck_size[0]:.2f} x {deck.deck_size[1]:.2f} m",)
+    elif descent > cfg.max_descent_speed:
+        mode, why = "too hard", (f"too hard: descent {descent:.2f} m/s > gear limit {cfg.max_descent_speed:.2f} m/s",)
+    elif horiz > cfg.max_horizontal_speed:
+        mode, why = "too fast sideways", (f"too fast sideways: {horiz:.2f} m/s relative to the deck > gear limit "
+                                          f"{cfg.max_horizontal_speed:.2f} m/s",)
+    off.setflags(write=False)
+    v_rel.setflags(write=False)
+    return Touchdown(t=q.t, on_deck=on_deck, success=False, reasons=why, offset_P=off, v_rel_W=v_rel,
+                     descent_speed=descent, horizontal_speed=horiz, tilt=q.tilt, roll=float(q.rpy[0]),
+                     pitch=float(q.rpy[1]), yaw_rel=float(frames.wrap_angle(q.rpy[2] - ps.theta)),
+                     penetration=float(surf[low] - f[low, 2]), failure_mode=mode, t_end=q.t if mode else None)
+
+
+def _hat(w: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def _exp_so3(w: np.ndarray) -> np.ndarray:
+    th = float(np.linalg.norm(w))
+    K = _hat(w)
+    if th < 1e-12:
+        return np.eye(3) + K
+    return np.eye(3) + math.sin(th) / th * K + (1.0 - math.cos(th)) / (th * th) * (K @ K)
+
+
+@dataclass
+class _Body:
+    """The rigid body's state while settling: p, v (3,) in W, R_WB (3, 3), w_B (3,) body rate."""
+
+    p: np.ndarray
+    v: np.ndarray
+    R: np.ndarray
+    w: np.ndarray
+
+
+def _contact_forces(b: _Body, ps: PlatformState, deck, cfg: TouchdownConfig, feet: np.ndarray):
+    """(force_W (3,), torque_B (3,), normal forces (4,), surface under each foot (4,), feet_W)."""
+    r_W = feet @ b.R.T
+    f = b.p + r_W
+    surf = np.where(_over_deck(_deck_local(f, ps), deck), deck.deck_height, 0.0)
+    vf = b.v + np.cross(b.R @ b.w, r_W)
+    pen = surf - f[:, 2]
+    n = np.where(pen > 0.0, np.maximum(0.0, cfg.stiffness_n_per_m * pen - cfg.damping_ns_per_m * vf[:, 2]), 0.0)
+    u = (vf - _deck_velocity(f, ps))[:, :2]
+    ft = -cfg.friction_mu * n[:, None] * u / np.sqrt((u * u).sum(axis=1) + cfg.friction_eps ** 2)[:, None]
+    F = np.column_stack([ft, n])
+    torque_B = b.R.T @ np.cross(r_W, F).sum(axis=0)
+    return F.sum(axis=0), torque_B, n, surf, f
+
+
+def _aero_and_thrust(b: _Body, thrust: float, wind_W: np.ndarray, plant) -> np.ndarray:
+    """Mass-normalised thrust plus body-frame drag (the plant's model) [m/s^2] in W."""
+    dg = plant.drag
+    u = b.R.T @ (b.v - wind_W)
+    kxy = dg.lin_xy + dg.quad_xy * math.hypot(u[0], u[1])
+    d = np.array([kxy * u[0], kxy * u[1], (dg.lin_z + dg.quad_z * abs(u[2])) * u[2]])
+    return b.R @ (np.array([0.0, 0.0, thrust]) - d)
+
+
+def _attitude_torque(b: _Body, thrust: float, plant) -> np.ndarray:
+    """The autopilot levelling roll and pitch (module doc) [N m] in B."""
+    yaw = math.atan2(b.R[1, 0], b.R[0, 0])
+    Rd = frames.rot_z(yaw)
+    E = Rd.T @ b.R - b.R.T @ Rd
+    e = 0.5 * np.array([E[2, 1], E[0, 2], 0.0])
+    wn = 1.0 / plant.tau_attitude
+    J = np.asarray(plant.inertia_kgm2, dtype=float)
+    auth = min(1.0, max(0.0, thrust / plant.g))
+    return auth * J * (-wn * wn * e - 2.0 * wn * np.array([b.w[0], b.w[1], 0.0]))
+
+
+def _verdict(b: _Body, ps: PlatformState, deck, cfg: TouchdownConfig, n: np.ndarray, surf: np.ndarray,
+             f: np.ndarray, tip: tuple[float, float]) -> str | None:
+    """A failure seen now, or None."""
+    if np.any((surf == 0.0) & (f[:, 2] < deck.deck_height - 0.05)) and deck.deck_height > 0.05:
+        return "off the edge"
+    rel = b.R.T @ frames.rot_z(ps.theta)   # deck level: its tilt relative to the body's
+    z_deck_B = rel[:, 2]
+    roll = math.atan2(-z_deck_B[1], z_deck_B[2])
+    pitch = math.atan2(z_deck_B[0], math.hypot(z_deck_B[1], z_deck_B[2]))
+    m = math.radians(cfg.tip_margin_deg)
+    if abs(roll) > tip[0] + m or abs(pitch) > tip[1] + m:
+        return "tipped over"
+    return None
+
+
+def settle(q, ps: PlatformState, motion: _motion.MotionConfig, deck, plant, cfg: TouchdownConfig,
+           wind_W=(0.0, 0.0, 0.0), contact_thrust: float = 0.0) -> Touchdown:
+    """Simulate from the first contact (plant state ``q``: a :class:`~alight.scenes.plant.QuadState`,
+    platform ``ps``) until the vehicle rests on the deck or fails (module doc).
+
+    ``motion`` moves the deck on; ``plant`` (a PlantConfig) gives mass, inertia, drag and
+    the attitude loop; ``wind_W`` (3,) [m/s] is held; the thrust [m/s^2] decays from
+    ``q.thrust`` to ``contact_thrust`` (the landing controller's: 0 cuts the motors).
+    """
+    first = _first_report(q, ps, deck, cfg)
+    if first.failure_mode is not None:
+        return first
+    b = _Body(np.array(q.p_W, dtype=float), np.array(q.v_W, dtype=float), np.array(q.R_WB), np.zeros(3))
+    feet, tip = feet_B(cfg), tip_over_angles(cfg)
+    J = np.asarray(plant.inertia_kgm2, dtype=float)
+    wind = np.asarray(wind_W, dtype=float)
+    h = 1.0 / cfg.rate_hz
+    peak = rest = airborne = 0.0
+    mode = None
+    n_steps = int(math.ceil(cfg.max_settle_s * cfg.rate_hz))
+    for k in range(1, n_steps + 1):
+        thrust = contact_thrust + (q.thrust - contact_thrust) * math.exp(-k * h / cfg.motor_tau_s)
+        F, tq, n, surf, f = _contact_forces(b, ps, deck, cfg, feet)
+        peak = max(peak, float(n.sum()))
+        a = _aero_and_thrust(b, thrust, wind, plant) + F / plant.mass_kg - np.array([0.0, 0.0, plant.g])
+        tau = tq + _attitude_torque(b, thrust, plant)
+        b.v = b.v + h * a
+        b.p = b.p + h * b.v
+        b.w = b.w + h * (tau - np.cross(b.w, J * b.w)) / J
+        b.R = b.R @ _exp_so3(h * b.w)
+        ps = _motion.advance(motion, ps, h, substep=h)
+        mode = _verdict(b, ps, deck, cfg, n, surf, f, tip)
+        if mode is not None:
+            break
+        airborne = airborne + h if not np.any(n > 0.0) else 0.0
+        if airborne >= cfg.bounce_s:
+            mode = "bounced off"
+            break
+        v_rel = b.v - _deck_velocity(b.p[None], ps)[0]
+        still = (np.all(n > 0.0) and float(np.linalg.norm(v_rel)) < cfg.settle_speed
+                 and float(np.linalg.norm(b.w[:2])) < math.radians(cfg.settle_rate_deg))
+        rest = rest + h if still else 0.0
+        if rest >= cfg.settle_hold_s:
+            break
+    return _outcome(first, b, ps, deck, cfg, feet, mode, rest, peak, q.t + k * h)
+
+
+def _outcome(first: Touchdown, b: _Body, ps: PlatformState, deck, cfg: TouchdownConfig, feet: np.ndarray,
+             mode: str | None, rest: float, peak: float, t_end: float) -> Touchdown:
+    off = _deck_local(b.p[None], ps)[0]
+    off.setflags(write=False)
+    settle_time = None
+    if mode is None and rest >= cfg.settle_hold_s:
+        settle_time = t_end - first.t - cfg.settle_hold_s
+        inside = _over_deck(_deck_local(b.p + feet @ b.R.T, ps), deck)
+        if not np.all(inside):
+            mode = "off the edge"
+    elif mode is None:
+        mode = "did not settle"
+    why = {None: (), "off the edge": (f"off the edge: at ({off[0]:+.2f}, {off[1]:+.2f}) m in P a foot is past the "
+                                      f"{deck.deck_size[0]:.2f} x {deck.deck_size[1]:.2f} m deck",),
+           "tipped over": (f"tipped over: roll or pitch relative to the deck past the gear's tip-over angles "
+                           f"({', '.join(f'{math.degrees(a):.0f}' for a in tip_over_angles(cfg))} deg) by "
+                           f"{cfg.tip_margin_deg:.0f} deg",),
+           "bounced off": (f"bounced off: no foot on the deck for {cfg.bounce_s:.2f} s",),
+           "did not settle": (f"did not settle within {cfg.max_settle_s:.1f} s",)}[mode]
+    return Touchdown(**{**first.__dict__, "success": mode is None, "reasons": why, "failure_mode": mode,
+                        "settle_time_s": settle_time, "peak_force_n": peak, "rest_offset_P": off, "t_end": t_end})

@@ -1,0 +1,112 @@
+"""Touchdown physics (scenes.contact): gear contact, limits, tipping, edges, moving decks."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from alight.scenes import contact as C
+from alight.scenes.motion import MotionConfig, PlatformState
+from alight.scenes.plant import PlantConfig, QuadState
+from alight.scenes.scenario import PlatformConfig
+
+G = 9.81
+DECK = PlatformConfig(deck_size=(1.2, 1.0), deck_height=0.5)
+PLANT = PlantConfig()
+TD = C.TouchdownConfig()
+
+
+def touching(rpy=(0.0, 0.0, 0.0), v_W=(0.0, 0.0, -0.5), xy=(0.0, 0.0), thrust=0.0, cfg=TD, ps=None):
+    """A body whose lowest foot is just touching the deck top at (x, y) in W."""
+    ps = ps or PlatformState(t=0.0, x=0.0, y=0.0, theta=0.0, v=0.0, omega=0.0)
+    q = QuadState(0.0, [xy[0], xy[1], 0.0], v_W, rpy, thrust)
+    lowest = (C.feet_B(cfg) @ q.R_WB.T)[:, 2].min()
+    return QuadState(0.0, [xy[0], xy[1], DECK.deck_height - lowest - 1e-6], v_W, rpy, thrust)
+
+
+def still(speed=0.0):
+    return MotionConfig(profile="straight", speed=speed)
+
+
+def test_first_contact_is_the_lowest_foot_against_the_surface_under_it():
+    ps = PlatformState(t=0.0, x=0.0, y=0.0, theta=0.0, v=0.0, omega=0.0)
+    q = touching()
+    assert C.first_contact(q.p_W, q.R_WB, ps, DECK, TD)
+    assert not C.first_contact(q.p_W + [0.0, 0.0, 0.01], q.R_WB, ps, DECK, TD)
+    # beside the deck the surface is the ground, 0.5 m lower
+    assert not C.first_contact(q.p_W + [0.0, 2.0, 0.0], q.R_WB, ps, DECK, TD)
+    assert C.first_contact(q.p_W + [0.0, 2.0, -0.5], q.R_WB, ps, DECK, TD)
+
+
+def test_level_drop_onto_a_still_deck_settles():
+    q = touching()
+    td = C.settle(q, PlatformState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), still(), DECK, PLANT, TD)
+    assert td.success and td.failure_mode is None and td.reasons == ()
+    assert td.descent_speed == pytest.approx(0.5) and td.horizontal_speed == pytest.approx(0.0, abs=1e-12)
+    # it rests where it landed, on its springs: a spring-damper impact peaks between the
+    # weight and weight + m v sqrt(k_total / m) (undamped), plus the damping's share
+    assert 0.0 < td.settle_time_s < 1.0
+    np.testing.assert_allclose(td.rest_offset_P, [0.0, 0.0], atol=1e-6)
+    m, k = PLANT.mass_kg, 4 * TD.stiffness_n_per_m
+    undamped = m * G + m * 0.5 * math.sqrt(k / m)
+    assert m * G < td.peak_force_n < undamped + 4 * TD.damping_ns_per_m * 0.5
+
+
+def test_a_drop_faster_than_the_gear_limit_fails_as_such():
+    td = C.settle(touching(v_W=(0.0, 0.0, -1.2)), PlatformState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), still(), DECK,
+                  PLANT, TD)
+    assert not td.success and td.failure_mode == "too hard" and "1.20 m/s > gear limit 1.00" in td.reasons[0]
+    sideways = C.settle(touching(v_W=(1.3, 0.0, -0.3)), PlatformState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), still(), DECK,
+                        PLANT, TD)
+    assert sideways.failure_mode == "too fast sideways"
+
+
+@pytest.mark.parametrize("pitch_deg, tips", [(34.0, False), (43.0, True)])
+def test_the_com_outside_the_support_tips_inside_it_rights(pitch_deg, tips):
+    # Motors cut: on its front feet, pitched forward. The gear's tip-over angle is
+    # atan(0.16 / 0.2) = 38.7 deg: inside it the CoM is behind the front feet and the
+    # vehicle falls back onto all four; past it the CoM is ahead and it goes over.
+    assert math.degrees(C.tip_over_angles(TD)[1]) == pytest.approx(38.66, abs=0.01)
+    q = touching(rpy=(0.0, math.radians(pitch_deg), 0.0), v_W=(0.0, 0.0, -0.2))
+    td = C.settle(q, PlatformState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), still(), DECK, PLANT, TD)
+    assert td.failure_mode == ("tipped over" if tips else None)
+    assert td.success is (not tips)
+
+
+def test_missing_the_deck_and_the_edge():
+    ps = PlatformState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    q = touching(xy=(0.0, 1.5))
+    ground = QuadState(0.0, q.p_W - [0.0, 0.0, DECK.deck_height], q.v_W, q.rpy, 0.0)
+    td = C.settle(ground, ps, still(), DECK, PLANT, TD)
+    assert not td.on_deck and td.failure_mode == "missed the deck"
+    # centre over the deck 0.1 m from its side edge: the left feet (0.19 m out) hang over
+    edge = C.settle(touching(xy=(0.0, 0.4)), ps, still(), DECK, PLANT, TD)
+    assert edge.failure_mode == "off the edge"
+
+
+def test_leaning_into_the_drag_on_a_fast_deck_lands():
+    # 14 m/s deck: the vehicle leans ~20 deg forward to hold the pace against drag; no
+    # tilt rule: the gear and the friction hold it against the 0.37 g of drag once cut.
+    ps = PlatformState(0.0, 0.0, 0.0, 0.0, 14.0, 0.0)
+    q = touching(rpy=(0.0, math.radians(20.0), 0.0), v_W=(14.0, 0.0, -0.3), thrust=10.6)
+    td = C.settle(q, ps, still(14.0), DECK, PLANT, TD)
+    assert td.success and td.tilt == pytest.approx(math.radians(20.0))
+    assert np.all(np.abs(td.rest_offset_P) < [0.6 - TD.gear_half_length, 0.5 - TD.gear_half_width])
+    # a slippery deck lets the drag push it off the back
+    ice = C.settle(q, ps, still(14.0), DECK, PLANT, dataclasses.replace(TD, friction_mu=0.1))
+    assert ice.failure_mode == "off the edge"
+
+
+def test_a_turning_deck_carries_the_vehicle_round():
+    # 5 m/s on a 10 m circle: the deck's 2.5 m/s^2 centripetal pull (0.25 g < mu = 0.6)
+    # reaches the vehicle through its feet; it stays where it landed on the deck
+    ps = PlatformState(0.0, 0.0, -10.0, 0.0, 5.0, 0.5)
+    q = touching(v_W=(5.0, 0.0, -0.3), xy=(0.0, -10.0), ps=ps)
+    td = C.settle(q, ps, MotionConfig(profile="circle", speed=5.0, turn_radius=10.0), DECK, PLANT, TD)
+    assert td.success and td.horizontal_speed == pytest.approx(0.0, abs=1e-12)
+    np.testing.assert_allclose(td.rest_offset_P, [0.0, 0.0], atol=0.03)
+    # with too little friction for the turn it slides outwards off the deck
+    ice = C.settle(q, ps, MotionConfig(profile="circle", speed=5.0, turn_radius=10.0), DECK, PLANT,
+                   dataclasses.replace(TD, friction_mu=0.1))
+    assert ice.failure_mode == "off the edge"
