@@ -46,7 +46,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import frames
 from ..config import configclass, param
+from ..scenes.motion import arc_step
 from ..scenes.quadrotor import thrust_attitude
 from .command import AttitudeCommand
 
@@ -182,6 +184,13 @@ class TargetState:
     def a_W(self) -> np.ndarray:
         """Acceleration (3,) [m/s^2] of the unicycle at constant v, omega (centripetal)."""
         return self.v * self.omega * self.e_y
+
+    def predict(self, dt: float) -> "TargetState":
+        """Where the two-wheel (unicycle) model puts the target ``dt`` [s] later: constant
+        speed and turn rate, an exact arc (the EKF's motion model), height at constant v_z."""
+        x, y, th = arc_step(float(self.p_W[0]), float(self.p_W[1]), self.theta, self.v, self.omega, dt)
+        return TargetState((x, y, float(self.p_W[2]) + self.v_z * dt), float(frames.wrap_angle(th)), self.v,
+                           self.omega, self.v_z)
 
     def point_W(self, offset_P) -> np.ndarray:
         """W position of ``offset_P`` (3,) [m] given in P's axes relative to the tag."""

@@ -82,6 +82,28 @@ from ..scenes.sun import direction_to_sun_W, sun_angles_deg
 from .cameras import CameraFrame, GeometricCamera, GeometricCameraConfig, LoopCamera, RenderedCamera
 from .faults import FaultInjector, FaultTag
 
+#: [m/s^2] the deceleration the search's geofence margin assumes (chosen: well below the
+#: ~7 m/s^2 a 35 deg tilt gives, so the PID's braking from a stopped reference fits)
+_SEARCH_BRAKE_MPS2 = 3.0
+
+def _search_progress(v: float, t: float, fence: float) -> tuple[float, float, float]:
+    """Path length [m], speed [m/s] and deceleration [m/s^2] at ``t`` [s] of a search
+    reference that moves along the target's predicted path at its speed ``v`` [m/s] and
+    brakes at ``_SEARCH_BRAKE_MPS2`` to stop at path length ``fence`` [m] (the distance
+    from the start is at most the path length: the geofence holds)."""
+    a = _SEARCH_BRAKE_MPS2
+    if v <= 1e-6:
+        return 0.0, 0.0, 0.0
+    v0 = min(v, math.sqrt(2.0 * a * fence))      # too fast to stop inside: start slower
+    t_b = max(0.0, (fence - v0 * v0 / (2.0 * a)) / v0)
+    if t <= t_b:
+        return v0 * t, v0, 0.0
+    tau = min(t - t_b, v0 / a)
+    if tau >= v0 / a:
+        return fence, 0.0, 0.0
+    return v0 * t_b + v0 * tau - 0.5 * a * tau * tau, v0 - a * tau, a
+
+
 __all__ = ["RatesConfig", "LandConfig", "Measurement", "FrameLog", "LogRow", "Decision", "LoopEvent",
            "LoopResult", "ClosedLoop", "make_camera", "world_state"]
 
@@ -143,8 +165,20 @@ class LandConfig:
                                                      "the down-looking camera must see the tag from here")
     track_offset: tuple[float, float, float] = param((-0.5, 0.0, 3.0), doc="tracking set-point relative to the tag in P [m]")
     replan_every_s: float = param(0.5, gt=0.0, doc="re-plan period while landing [s] (warm-started SQP)")
-    search_horizon_s: float = param(10.0, ge=0.0, doc="when the target is lost, search over its dead-reckoned "
-                                                      "position for this long [s] (chosen; the paper only climbs)")
+    search_horizon_s: float = param(10.0, ge=0.0, doc="when the target is lost, search over where the two-wheel model "
+                                                      "puts its last estimate for this long [s] (chosen; the paper "
+                                                      "only climbs)")
+    search_widen_mps: float = param(0.3, ge=0.0, le=10.0,
+                                    doc="[m/s] while searching, climb on at this rate above the recovery altitude, so "
+                                        "the camera's footprint widens as the prediction's uncertainty grows (chosen)")
+    search_max_altitude_m: float = param(9.0, gt=0.0, le=200.0,
+                                         doc="[m] highest search altitude above the deck (chosen: the default 0.6 m "
+                                             "tag still spans ~15 px at 320 px and 70 deg)")
+    geofence_radius_m: float = param(200.0, gt=0.0, le=100_000.0,
+                                     doc="[m] geofence around where the target was last known: the search's "
+                                         "reference runs along the predicted path and brakes (3 m/s^2) to stop "
+                                         "within 90% of this path length (chosen: a 10 s search at 14 m/s fits); "
+                                         "when the search ends the quadrotor holds over its last point")
     max_time_s: float = param(40.0, gt=0.0, le=3600.0, doc="give up after this much simulated time [s]")
 
     def __post_init__(self):
@@ -606,16 +640,29 @@ class ClosedLoop:
             if d.mode == "go-around":   # climb back to the go-around height over the target's track
                 off = (off[0], off[1], cfg.mission.go_around_height_m)
             return tg.point_W(off), tg.v_W, tg.a_W, tg.theta
-        up = self.tag_z + (cfg.mission.go_around_height_m if d.mode == "go-around" else cfg.mission.recovery_altitude_m)
-        if self.last_target is not None and t - self.last_target[0] < cfg.search_horizon_s:
-            # Lost (recovering, searching, or going around without an estimate): climb to
-            # the recovery (go-around) altitude over where the target should be now, dead-reckoned from the last estimate at its speed
-            # and heading, so it comes back into view.
-            t_last, tg = self.last_target
-            p_pred = tg.p_W + tg.v_W * (t - t_last)
-            return np.array([p_pred[0], p_pred[1], up]), tg.v_W * np.array([1.0, 1.0, 0.0]), np.zeros(3), tg.theta
-        q = self.own   # nothing known: climb to the recovery altitude where we are
-        return np.array([q.p_W[0], q.p_W[1], up]), np.zeros(3), np.zeros(3), q.yaw
+        if d.mode == "go-around":
+            up = self.tag_z + cfg.mission.go_around_height_m
+        else:
+            up = self.tag_z + cfg.mission.recovery_altitude_m
+        if self.last_target is None:   # nothing known: climb to the recovery altitude where we are
+            q = self.own
+            return np.array([q.p_W[0], q.p_W[1], up]), np.zeros(3), np.zeros(3), q.yaw
+        t_last, tg = self.last_target
+        lost = t - t_last
+        if d.mode != "go-around":
+            up = min(self.tag_z + cfg.search_max_altitude_m, up + cfg.search_widen_mps * lost)
+        # Lost (recovering, searching, or going around without an estimate): over where the
+        # two-wheel model puts the last estimate now, within the geofence around it; after
+        # the search horizon, hold over the search's last point.
+        s_path, speed, decel = _search_progress(abs(tg.v), min(lost, cfg.search_horizon_s),
+                                                0.9 * cfg.geofence_radius_m)
+        pred = tg.predict(s_path / abs(tg.v)) if abs(tg.v) > 1e-6 else tg
+        p_ref = np.array([pred.p_W[0], pred.p_W[1], up])
+        if lost >= cfg.search_horizon_s or speed <= 0.0:
+            return p_ref, np.zeros(3), np.zeros(3), pred.theta
+        ratio = speed / abs(tg.v)
+        a_ff = pred.a_W * ratio ** 2 - decel * np.sign(tg.v) * pred.e_x
+        return p_ref, pred.v_W * np.array([ratio, ratio, 0.0]), a_ff, pred.theta
 
     def log(self, d: Decision) -> None:
         """A trajectory row: truth (plant, platform), the flight software's own-state and

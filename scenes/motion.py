@@ -66,7 +66,9 @@ def inputs(cfg: MotionConfig, t: float) -> tuple[float, float]:
     raise ValueError(f"unknown motion profile {cfg.profile!r}")  # pragma: no cover
 
 
-def _arc_step(x, y, th, v, w, dt):
+def arc_step(x: float, y: float, th: float, v: float, w: float, dt: float) -> tuple[float, float, float]:
+    """Exact unicycle step: from (x, y) [m], heading th [rad] at speed v [m/s] and turn
+    rate w [rad/s] held for dt [s] (an arc, or a line when w ~ 0)."""
     if abs(w) < 1e-9:
         return x + v * dt * math.cos(th), y + v * dt * math.sin(th), th
     th1 = th + w * dt
@@ -87,7 +89,7 @@ def trajectory(cfg: MotionConfig, times: np.ndarray, substep: float = 1e-3) -> l
         while t < tk - 1e-12:
             dt = min(substep, tk - t)
             v, w = inputs(cfg, t + 0.5 * dt)
-            x, y, th = _arc_step(x, y, th, v, w, dt)
+            x, y, th = arc_step(x, y, th, v, w, dt)
             t += dt
         v, w = inputs(cfg, float(tk))
         out.append(PlatformState(float(tk), x, y, frames.wrap_angle(th), v, w))
@@ -101,7 +103,7 @@ def advance(cfg: MotionConfig, s: PlatformState, dt: float, substep: float = 1e-
     while t < t_end - 1e-12:
         h = min(substep, t_end - t)
         v, w = inputs(cfg, t + 0.5 * h)
-        x, y, th = _arc_step(x, y, th, v, w, h)
+        x, y, th = arc_step(x, y, th, v, w, h)
         t += h
     v, w = inputs(cfg, t_end)
     return PlatformState(t_end, x, y, frames.wrap_angle(th), v, w)

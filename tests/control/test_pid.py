@@ -192,3 +192,16 @@ def test_identified_drag_holds_the_plants_steady_level_flight_tilt(speed):
         lo, hi = (t, hi) if (d.lin_xy + d.quad_xy * u) * u > G * math.sin(t) else (lo, t)
     c = attitude_from_acceleration([0.0, 0.0, 0.0], 0.0, [speed, 0.0, 0.0])
     assert math.degrees(abs(c.pitch - t)) < 1.0
+
+
+def test_target_prediction_is_the_two_wheel_arc():
+    from alight.control import TargetState
+
+    tg = TargetState((30.0, 0.0, 0.5), math.pi / 2, 10.0, 10.0 / 30.0)   # on a 30 m circle round the origin
+    for dt in (0.5, 3.0, 9.0):
+        p = tg.predict(dt)
+        ang = 10.0 / 30.0 * dt
+        np.testing.assert_allclose(p.p_W, [30.0 * math.cos(ang), 30.0 * math.sin(ang), 0.5], atol=1e-9)
+        assert p.theta == pytest.approx(math.atan2(math.sin(math.pi / 2 + ang), math.cos(math.pi / 2 + ang)))
+    straight = TargetState((1.0, 2.0, 0.5), 0.0, 5.0).predict(2.0)
+    np.testing.assert_allclose(straight.p_W, [11.0, 2.0, 0.5], atol=1e-12)

@@ -135,14 +135,14 @@ def test_presets_validate_and_expand(capsys):
     from alight.detector.pipeline import parse_variant
 
     assert main(["campaign", "--list-presets"]) == 0
-    assert capsys.readouterr().out.split() == ["detector-ablation", "envelope", "faults", "shadow-stress", "smoke"]
+    assert capsys.readouterr().out.split() == ["detector-ablation", "envelope", "faults", "shadow-stress", "smoke", "speed"]
     trials = {}
     for name in cp.list_presets():
         cfg, src = cp.load_campaign(name)
         trials[name] = cp.expand(cfg, src)
         assert all(t.config.render_threads == 1 for t in trials[name])
     assert {k: len(v) for k, v in trials.items()} == {"smoke": 9, "envelope": 384, "shadow-stress": 128,
-                                                        "detector-ablation": 48, "faults": 900}
+                                                        "detector-ablation": 48, "faults": 900, "speed": 2000}
     env = trials["envelope"]
     for part, hi, profile in (("straight", 30.0, "straight"), ("circle-30m", 12.0, "circle")):
         ts = [t for t in env if t.part == part]

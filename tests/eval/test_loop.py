@@ -290,3 +290,60 @@ def test_a_circle_platform_landing_in_the_geometric_loop_lands():
     # the platform turned through a good part of the circle meanwhile
     heading = np.unwrap([r.target_theta for r in res.rows])
     assert heading[-1] - heading[0] == pytest.approx(10.0 / 30.0 * res.t_end, rel=0.01)
+
+
+def _circle_30m_10mps():
+    from alight.config import replace_path
+
+    cfg = load_scenario("fast-geometric")
+    for key, value in (("scenario.platform.motion.profile", "circle"), ("scenario.platform.motion.speed", 10.0),
+                       ("scenario.platform.motion.turn_radius", 30.0)):
+        cfg = replace_path(cfg, key, value)
+    return cfg
+
+
+def test_the_search_follows_the_two_wheel_prediction_and_reacquires_on_a_circle():
+    # Tag hidden 3-7 s on a 30 m circle at 10 m/s: the EKF drops the target, the mission
+    # recovers and searches where the two-wheel model puts it (straight-line dead
+    # reckoning would be 100 * 4^2 / 60 = 27 m off the circle by the end), re-acquires, lands.
+    res = _geometric_loop(_circle_30m_10mps(), hide=(3.0, 7.0)).run()
+    modes = [tr.to_mode for tr in res.transitions]
+    assert "recover" in modes and modes[-3:] == ["track", "land", "touchdown"]
+    assert any(tr.to_mode == "track" and tr.t > 7.0 for tr in res.transitions)
+    gap = [math.hypot(r.x - r.target_x, r.y - r.target_y) for r in res.rows if 3.0 <= r.t <= 8.0]
+    assert max(gap) < 3.0
+    assert res.touchdown.success
+
+
+def test_the_search_never_leaves_the_geofence():
+    from alight.config import replace_path
+
+    # straight road at 14 m/s, tag hidden for good from 5 s: the search would lead 140 m
+    # down the road in its 10 s; with a 100 m fence its reference brakes to stop 90 m on
+    cfg = replace_path(replace_path(load_scenario("fast-geometric"), "scenario.platform.motion.speed", 14.0),
+                       "geofence_radius_m", 100.0)
+    cfg = replace_path(cfg, "max_time_s", 25.0)
+    res = _geometric_loop(cfg, hide=(5.0, math.inf)).run()
+    assert res.status == "timeout" and "recover" in [tr.to_mode for tr in res.transitions]
+    known = [r for r in res.rows if r.mode == "track" and not math.isnan(r.est_x)][-1]   # the last estimate
+    far = max(math.hypot(r.x - known.est_x, r.y - known.est_y) for r in res.rows if r.t >= known.t)
+    assert 80.0 < far < 100.0
+    last = res.rows[-1]
+    assert math.hypot(last.vx, last.vy) < 0.5            # holding, not flying on
+
+
+def test_search_progress_cruises_then_brakes_to_stop_at_the_fence():
+    from alight.eval.loop import _SEARCH_BRAKE_MPS2 as A
+    from alight.eval.loop import _search_progress
+
+    v, fence = 14.0, 90.0
+    t_b = (fence - v * v / (2 * A)) / v
+    assert _search_progress(v, 1.0, fence) == (14.0, 14.0, 0.0)
+    s, speed, dec = _search_progress(v, t_b + 1.0, fence)
+    assert s == pytest.approx(v * t_b + v - A / 2) and speed == pytest.approx(v - A) and dec == A
+    assert _search_progress(v, t_b + v / A + 5.0, fence) == (fence, 0.0, 0.0)
+    # too fast to stop inside: it starts at the speed that just stops at the fence
+    s, speed, _ = _search_progress(30.0, 1e-9, 20.0)
+    assert speed == pytest.approx(math.sqrt(2 * A * 20.0))
+    samples = [_search_progress(v, t, fence)[0] for t in np.linspace(0, 30, 301)]
+    assert max(samples) <= fence and all(b >= a for a, b in zip(samples, samples[1:]))
