@@ -48,7 +48,11 @@ Filter (:class:`TargetEKF`)
     replays every later step and measurement (re-gating them). The result equals,
     to rounding, what the filter would have given had the measurement arrived on
     time. It initialises from two measurements, resets after ``lost_timeout_s``
-    without an accepted measurement, and keeps P symmetric positive definite.
+    without an accepted measurement, and keeps P symmetric positive definite. A start
+    is tentative until its first accepted update (``init_confirm``): two gated
+    measurements before that, consistent with each other (the initialisation's gap
+    and speed checks), mean the start was wrong (a false detection among its two) and
+    restart it from them, instead of gating the true track until the lost timeout.
     :meth:`TargetEKF.estimate_at` reads the buffered history at a past time (e.g. a
     delayed measurement's posterior at its capture time). :meth:`TargetEKF.predict_to`
     only queues its time; the queued steps run, exactly as if each had run at once,
@@ -171,6 +175,9 @@ class EKFConfig:
     init_sigma_omega: float = param(0.5, gt=0.0, le=100.0,
                                     doc="[rad/s] initial yaw-rate std (omega starts at 0): a 20 m radius "
                                         "turn at 10 m/s")
+    init_confirm: bool = param(True, doc="a start is tentative until its first accepted update: two mutually "
+                                        "consistent gated measurements before it restart the filter from them "
+                                        "(module doc); False: the start is final")
     backend: str = param("python", choices=("python", "numba"),
                          doc="how the filter's kernels (estimation.kernels) run: 'python', the default, "
                              "interpreted (no numba import, no compile; ~13 us per 200 Hz tick); "
@@ -529,6 +536,8 @@ class TargetEKF:
         self._ticks = array.array("d")   # queued predict_to times, not yet run
         self._tq = _LOWEST                # newest queued time: the filter time once they have run
         self._pending: _Meas | None = None
+        self._tentative = False             # started, no accepted update yet (init_confirm)
+        self._challenger: _Meas | None = None   # a gated measurement while tentative
         self._resets_seen = 0
         self._last_reason: str | None = None
 
@@ -619,6 +628,7 @@ class TargetEKF:
         meta[kn.RESETS] += 1
         self._resets_seen = int(meta[kn.RESETS])
         self._pending = None
+        self._tentative, self._challenger = False, None
         self._last_reason = reason
 
     def predict_to(self, t: float) -> None:
@@ -672,6 +682,7 @@ class TargetEKF:
         code, nis, k = self._measure(self._cur, self._ring, self._meta, self._ticks, tc, zk, Rk)
         if code == kn.OK:                 # the 20 Hz path: every tick ran, no reset, applied
             del self._ticks[:]
+            self._tentative = False
             return _result("updated", "applied", tc, nis)
         return self._update_slow(code, nis, k, _Meas(tc, z, R), zk, Rk)
 
@@ -690,10 +701,13 @@ class TargetEKF:
         self._note_resets()
         code &= ~kn.RESET_FLAG
         if code == kn.OK:
+            self._tentative = False
             return _result("updated", "applied", tc, nis)
         if code == kn.NOT_INIT:
             return self._init_step(m)
         if code == kn.GATED:
+            if self._tentative and self.config.init_confirm:
+                return self._challenge(m, nis)
             return _result("gated", _gated_reason(nis, self._gate), tc, nis)
         if code == kn.TOO_OLD:
             t0 = float(self._ring[int(self._meta[kn.HEAD]) * kn.ROW_LEN])
@@ -756,6 +770,20 @@ class TargetEKF:
         self._ring = new
         meta[kn.HEAD] = 0
 
+    def _challenge(self, m: _Meas, nis: float) -> UpdateResult:
+        """A gated measurement while the start is tentative: the first is kept; a second
+        consistent with it restarts the filter from the two (the initialisation's checks)."""
+        c, self._challenger = self._challenger, m
+        if c is not None:
+            dt = abs(m.t - c.t)
+            if 0.0 < dt <= self.config.init_max_gap_s and \
+                    float(np.linalg.norm(m.z - c.z)) / dt <= self.config.init_max_speed_mps:
+                self.reset(f"start not confirmed: measurements at t={c.t!r} s and t={m.t!r} s were gated and "
+                           "agree with each other")
+                self._pending = c
+                return self._init_step(m)
+        return _result("gated", _gated_reason(nis, self._gate) + " (start not yet confirmed)", m.t, nis)
+
     def _init_step(self, m: _Meas) -> UpdateResult:
         cfg = self.config
         p = self._pending
@@ -781,6 +809,7 @@ class TargetEKF:
         if kn.MARGIN > len(self._ring) // kn.ROW_LEN:
             self._grow()
         self._ks.start(self._cur, self._ring, self._meta, self._vec(np.concatenate([x0, P0.ravel()])), b.t)
+        self._tentative, self._challenger = True, None
         return _result("initialised", f"initialised from measurements at t={a.t!r} s and t={b.t!r} s", m.t)
 
 

@@ -463,6 +463,42 @@ def test_initialisation_drops_inconsistent_pairs():
     assert f.estimate().v == pytest.approx(10.0)
 
 
+@pytest.mark.parametrize("confirm", [True, False])
+def test_a_false_start_is_restarted_by_two_consistent_gated_measurements(confirm):
+    # A 5 m/s target along x. The first measurement is a false detection 1 m to the
+    # side, the second true: the implied 20 m/s passes the initialisation's 30 m/s check.
+    f = TargetEKF(from_dict(E.EKFConfig, {"init_confirm": confirm}))
+    truth = lambda t: np.array([5.0 * t, 0.0, 0.5])   # noqa: E731
+    assert f.update(0.0, truth(0.0) + [0.0, 1.0, 0.0]).status == "pending"
+    assert f.update(0.05, truth(0.05)).status == "initialised"
+    statuses = []
+    for k in range(2, 8):
+        t = 0.05 * k
+        f.predict_to(t)
+        statuses.append(f.update(t, truth(t)).status)
+    if confirm:   # gated once, then the two true ones restart it; from then on it tracks
+        assert statuses[:2] == ["gated", "initialised"] and set(statuses[2:]) == {"updated"}
+        assert f.n_resets == 1 and "start not confirmed" in f.last_reset_reason
+        est = f.estimate()
+        np.testing.assert_allclose(est.p_W, truth(0.35), atol=1e-6)
+        assert est.v == pytest.approx(5.0, abs=1e-6)
+    else:         # the false start gates the true track
+        assert "gated" in statuses and f.n_resets == 0
+
+
+def test_a_confirmed_start_gates_a_later_outlier_as_before():
+    f = TargetEKF()
+    truth = lambda t: np.array([5.0 * t, 0.0, 0.5])   # noqa: E731
+    f.update(0.0, truth(0.0))
+    f.update(0.05, truth(0.05))
+    f.predict_to(0.1)
+    assert f.update(0.1, truth(0.1)).status == "updated"        # confirmed
+    for t in (0.15, 0.2):                                      # two consistent outliers: gated, no restart
+        f.predict_to(t)
+        assert f.update(t, truth(t) + [0.0, 2.0, 0.0]).status == "gated"
+    assert f.n_resets == 0
+
+
 def test_chi2_quantile_matches_scipy():
     for p in (0.5, 0.9, 0.95, 0.99, 0.999, 0.9999):
         assert chi2_3dof_ppf(p) == pytest.approx(chi2.ppf(p, 3), rel=1e-10)
