@@ -9,7 +9,9 @@ Modes
     ``land``      follow the landing plan. It is aborted, and the vehicle goes
                   around, when the landing error exceeds ``abort_error_m`` or the
                   tag has not been seen for ``go_around_unseen_s`` (shorter than
-                  the lost timeout: the visibility degrades near the deck first).
+                  the lost timeout: the visibility degrades near the deck first),
+                  unless it is below ``commit_altitude_m``, where the tag overfills
+                  the view by geometry and the landing is committed.
     ``go-around`` climb to ``go_around_height_m`` above the deck over the target
                   estimate; once there with the tag seen again (re-acquired),
                   ``track`` (its timer restarts) and try again; not re-acquired
@@ -66,6 +68,11 @@ class MissionConfig:
     go_around_unseen_s: float = param(0.5, gt=0.0, le=60.0,
                                       doc="[s] no detection this long while landing: go around (chosen: 10 frames "
                                           "at 20 Hz; below lost_timeout_s)")
+    commit_altitude_m: float = param(1.0, ge=0.0, le=20.0,
+                                     doc="[m] below this height above the deck the landing is committed: an unseen "
+                                         "tag no longer goes around (chosen: below ~1 m the default 0.5 m tag "
+                                         "overfills a 70 deg down-looking camera; the last metre is flown blind "
+                                         "on the estimate)")
     go_around_height_m: float = param(3.0, gt=0.0, le=100.0,
                                       doc="[m] climb to this height above the deck before trying again (chosen: the "
                                           "tracking height)")
@@ -179,7 +186,8 @@ def _land_step(s: MissionState, inp: MissionInput, cfg: MissionConfig, unseen: f
     t, err = float(inp.t), inp.position_error
     if math.isfinite(err) and err > cfg.abort_error_m:
         return _enter(s, "go-around", t), f"abort landing: error {err:.2f} m > {cfg.abort_error_m:.2f} m, go around"
-    if unseen > cfg.go_around_unseen_s + _EPS:
+    low = math.isfinite(inp.altitude) and inp.altitude < cfg.commit_altitude_m
+    if unseen > cfg.go_around_unseen_s + _EPS and not low:
         return _enter(s, "go-around", t), (f"abort landing: tag unseen for {unseen:.2f} s "
                                            f"(> {cfg.go_around_unseen_s:.2f} s), go around")
     return s, ""

@@ -425,8 +425,12 @@ class ClosedLoop:
         T_WP0 = frames.make_T(frames.rot_z(ps.theta), [ps.x, ps.y, 0.0])
         p0 = frames.transform_points(T_WP0, np.asarray(cfg.start_offset) + [0.0, 0.0, self.tag_z])
         self.ps = ps
-        self.q = _plant.QuadState.hover(p0, yaw=ps.theta, v_W=[ps.v * math.cos(ps.theta), ps.v * math.sin(ps.theta), 0.0])
-        self.cmd = AttitudeCommand(0.0, 0.0, cfg.plant.g, yaw=ps.theta)
+        v0 = [ps.v * math.cos(ps.theta), ps.v * math.sin(ps.theta), 0.0]
+        try:   # in steady flight at the platform's speed (speed matched: an approach from behind)
+            self.q = _plant.trim(p0, v0, ps.theta, cfg.plant, cfg.wind.mean_W)
+        except ValueError:   # faster than the airframe can hold: level, and it falls behind
+            self.q = _plant.QuadState.hover(p0, yaw=ps.theta, v_W=v0, g=cfg.plant.g)
+        self.cmd = AttitudeCommand(float(self.q.rpy[0]), float(self.q.rpy[1]), self.q.thrust, yaw=ps.theta)
         self.step_index = 0
         self.own: NavState | None = None   # the flight software's own-state estimate (navigation)
         self.in_flight: list[InFlight] = []

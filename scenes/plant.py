@@ -83,6 +83,7 @@ __all__ = [
     "AttitudeSetpoint",
     "GimbalState",
     "limit_tilt",
+    "trim",
     "derivative",
     "step",
     "gust_step",
@@ -347,6 +348,34 @@ def derivative(state: QuadState, cmd: AttitudeSetpoint, cfg: PlantConfig,
     s = [*state.p_W, *state.v_W, *state.rpy]
     w = tuple(float(x) for x in wind_W)
     return np.array(_deriv(s, rc, pc, thrust, cmd.yaw, cmd.yaw_rate, w, cfg))
+
+
+def trim(p_W, v_W, yaw: float, cfg: PlantConfig = PlantConfig(), wind_W=(0.0, 0.0, 0.0),
+         t: float = 0.0) -> QuadState:
+    """The steady state at ``p_W`` flying at constant ``v_W`` (3,) [m/s] with heading ``yaw``
+    [rad] in the wind ``wind_W``: the attitude and thrust whose thrust balances gravity and
+    the drag at that attitude (fixed-point iteration on the thrust vector ``g e_z + R d(R^T
+    (v - w))``; the drag depends on the attitude only through the body axes, so it converges
+    in a few steps). Raises ValueError when the balance needs more than ``max_tilt_deg`` or
+    ``thrust_max`` (the airframe cannot hold that speed)."""
+    v = np.asarray(v_W, dtype=float)
+    w = tuple(float(x) for x in wind_W)
+    state = QuadState(t, p_W, v, (0.0, 0.0, yaw), cfg.g)
+    for _ in range(60):
+        s = [*state.p_W, *state.v_W, *state.rpy]
+        acc = np.array(_deriv(s, *state.rpy[:2], 0.0, yaw, None, w, cfg)[3:6])   # drag and gravity alone
+        tvec = -acc
+        roll, pitch, norm = _quad.thrust_attitude(tvec, yaw, math.radians(89.0))
+        new = QuadState(t, p_W, v, (roll, pitch, yaw), norm)
+        done = float(np.max(np.abs(new.rpy - state.rpy))) < 1e-12
+        state = new
+        if done:
+            break
+    if state.tilt > math.radians(cfg.max_tilt_deg) + 1e-9 or state.thrust > cfg.thrust_max:
+        raise ValueError(f"trim: holding {np.linalg.norm(v - w):.1f} m/s of air speed needs "
+                         f"{math.degrees(state.tilt):.1f} deg and {state.thrust:.1f} m/s^2 (limits "
+                         f"{cfg.max_tilt_deg} deg, {cfg.thrust_max} m/s^2)")
+    return state
 
 
 def step(state: QuadState, cmd: AttitudeSetpoint, dt: float, cfg: PlantConfig = PlantConfig(),

@@ -122,3 +122,13 @@ def test_go_around_climbs_reacquires_and_counts_attempts():
     g = MissionState(mode="go-around", mode_since=0.0, last_seen=0.0)
     g, why = mission_step(g, MissionInput(5.05, False, False, altitude=3.0), cfg)
     assert g.mode == "recover" and "not re-acquired within 5.0 s" in why
+
+
+def test_below_the_commit_altitude_an_unseen_tag_does_not_go_around():
+    s = MissionState(mode="land", mode_since=0.0, seen_since=0.0, last_seen=0.0, attempts=1)
+    high, why = mission_step(s, MissionInput(0.6, False, True, 0.1, altitude=1.5), CFG)
+    assert high.mode == "go-around" and "unseen" in why
+    low, why = mission_step(s, MissionInput(0.6, False, True, 0.1, altitude=0.8), CFG)
+    assert low.mode == "land" and why == ""                # committed: the last metre is blind
+    err, why = mission_step(s, MissionInput(0.1, True, True, 1.5, altitude=0.8), CFG)
+    assert err.mode == "go-around" and "error" in why     # a large error still aborts

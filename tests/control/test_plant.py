@@ -224,3 +224,26 @@ def test_attitude_rate_is_limited():
     s = step(QuadState.hover([0.0, 0.0, 10.0]), AttitudeCommand(0.0, math.radians(35.0), G), 0.01, cfg)
     # tau = 0.1 s would start at 350 deg/s; the M100 limit is 300 deg/s (binding for the first 5 deg)
     assert math.degrees(s.rpy[1]) == pytest.approx(300.0 * 0.01, rel=1e-9)
+
+
+@pytest.mark.parametrize("speed, wind", [(0.0, (0.0, 0.0, 0.0)), (14.0, (0.0, 0.0, 0.0)), (10.0, (2.0, -5.0, 0.0)),
+                                         (22.0, (0.0, 0.0, 0.0))])
+def test_trim_is_a_steady_state(speed, wind):
+    from alight.scenes.plant import trim
+
+    cfg = PlantConfig()
+    yaw = 0.4
+    v = (speed * math.cos(yaw), speed * math.sin(yaw), 0.0)
+    q = trim([1.0, 2.0, 10.0], v, yaw, cfg, wind)
+    cmd = AttitudeCommand(float(q.rpy[0]), float(q.rpy[1]), q.thrust, yaw=yaw)
+    np.testing.assert_allclose(derivative(q, cmd, cfg, wind)[3:], 0.0, atol=1e-9)
+    np.testing.assert_allclose(step(q, cmd, 1.0, cfg, wind).v_W, v, atol=1e-9)
+    if speed == 22.0 and wind == (0.0, 0.0, 0.0):   # the calibration point: the tilt limit
+        assert math.degrees(q.tilt) == pytest.approx(35.0, abs=1e-6)
+
+
+def test_trim_refuses_a_speed_past_the_airframe():
+    from alight.scenes.plant import trim
+
+    with pytest.raises(ValueError, match="needs 39.8 deg"):
+        trim([0.0, 0.0, 10.0], (25.0, 0.0, 0.0), 0.0)

@@ -4,7 +4,8 @@ The regression files in tests/eval/regression/ guard the loop's arithmetic.
 fast-geometric.csv (seed 0) is flown with the idealisations of its first recording (commit
 47666d2, before the loop was split into steps): ``_AS_RECORDED`` sets perfect navigation
 and the constant 5 cm measurement noise; both files were re-recorded when issue 12 changed
-the physics by design (DJI M100 airframe, body-frame drag, contact touchdown). default.csv is the rendered
+the physics by design (DJI M100 airframe, body-frame drag, contact touchdown, a trimmed
+start). default.csv is the rendered
 default scenario with the honest defaults (physical camera, delivered images, GNSS
 navigation), re-recorded when those defaults changed the flight by design (default.json
 says when). The geometric loop is pure numpy/CasADi arithmetic and must agree row by row
