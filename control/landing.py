@@ -52,10 +52,11 @@ class LandingConfig:
     max_tilt_deg: float = param(35.0, gt=0.0, lt=90.0,
                                 doc="[deg] tilt limit while landing: the plan's pitch bound (the M100's 35 deg), "
                                     "so the feed-forward is never cut")
-    end_height: float = param(0.0, ge=-1.0, le=10.0,
-                              doc="[m] planned end height of the body origin above the deck top: 0 aims the "
-                                  "body at the deck, so the gear (0.2 m below it) touches shortly before the "
-                                  "plan ends, while still descending slowly")
+    end_height: float = param(0.1, ge=-1.0, le=10.0,
+                              doc="[m] planned end height of the body origin above the deck top: 0.1 m, half "
+                                  "the gear's 0.2 m, so the gear touches shortly before the plan ends while "
+                                  "still descending (measured 0.4-0.8 m/s at contact; 0 gave 0.7-1.0 against "
+                                  "the gear's 1 m/s limit; a full flare leaves the tag out of view too long)")
     final_descent_speed: float = param(0.3, gt=0.0, le=2.0,
                                        doc="[m/s] descent relative to the deck after the plan ends")
     contact_thrust: str = param("cut", choices=("cut", "idle"),

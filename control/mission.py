@@ -11,7 +11,9 @@ Modes
                   tag has not been seen for ``go_around_unseen_s`` (shorter than
                   the lost timeout: the visibility degrades near the deck first),
                   unless it is below ``commit_altitude_m``, where the tag overfills
-                  the view by geometry and the landing is committed.
+                  the view by geometry and the landing is committed: neither an
+                  unseen tag nor a dropped estimate (the flight software then lands on
+                  the last estimate, predicted) ends it for ``commit_blind_s``.
     ``go-around`` climb to ``go_around_height_m`` above the deck over the target
                   estimate; once there with the tag seen again (re-acquired),
                   ``track`` (its timer restarts) and try again; not re-acquired
@@ -73,6 +75,10 @@ class MissionConfig:
                                          "tag no longer goes around (chosen: below ~1 m the default 0.5 m tag "
                                          "overfills a 70 deg down-looking camera; the last metre is flown blind "
                                          "on the estimate)")
+    commit_blind_s: float = param(2.0, gt=0.0, le=60.0,
+                                  doc="[s] a committed landing (below commit_altitude_m) goes on without a detection "
+                                      "or an estimate (on the last estimate, predicted) for at most this long, "
+                                      "then recovers (chosen)")
     go_around_height_m: float = param(3.0, gt=0.0, le=100.0,
                                       doc="[m] climb to this height above the deck before trying again (chosen: the "
                                           "tracking height)")
@@ -158,10 +164,14 @@ def mission_step(state: MissionState, inp: MissionInput,
         return s, ""
     if mode in ("track", "land", "go-around"):
         unseen = math.inf if last_seen is None else t - last_seen
-        if unseen > cfg.lost_timeout_s + _EPS and mode != "go-around":   # (a go-around has its own timeout)
+        # a go-around has its own timeout; a committed landing flies its last metre blind
+        committed = (mode == "land" and math.isfinite(inp.altitude) and inp.altitude < cfg.commit_altitude_m
+                     and unseen <= cfg.commit_blind_s + _EPS)
+        keep = mode == "go-around" or committed
+        if unseen > cfg.lost_timeout_s + _EPS and not keep:
             return _enter(s, "recover", t), (f"target lost: no detection for {unseen:.2f} s "
                                              f"(> {cfg.lost_timeout_s:.2f} s) in {mode}")
-        if not inp.estimate_ok and mode != "go-around":
+        if not inp.estimate_ok and not keep:
             return _enter(s, "recover", t), f"target estimate dropped in {mode}"
         return {"track": _track_step, "land": _land_step, "go-around": _go_around_step}[mode](s, inp, cfg, unseen)
     # recover

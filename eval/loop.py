@@ -592,10 +592,20 @@ class ClosedLoop:
             logged = self.ekf.estimate()
             target = TargetState.from_estimate(logged) if logged is not None else None
         own = self.own   # the flight software knows itself only through its navigation
-        alt = own.p_W[2] - (target.p_W[2] if target is not None else self.tag_z)
+        if target is not None:
+            deck_z = target.p_W[2]
+        elif self.last_target is not None:   # the last estimate's: it carries the navigation's own bias
+            deck_z = self.last_target[1].p_W[2]
+        else:
+            deck_z = self.tag_z
+        alt = own.p_W[2] - deck_z
         mode = self.mission.update(MissionInput(t, self.det_since_ctrl, target is not None, self.err, alt,
                                                 self.touchdown is not None))
         self.det_since_ctrl = False
+        if target is not None and mode != "recover":
+            self.last_target = (t, target)
+        elif mode == "land" and self.last_target is not None:   # committed, blind: the last estimate, predicted
+            target = self.last_target[1].predict(t - self.last_target[0])
         if mode == "land" and target is not None:
             self._plan(t, target)
         return Decision(t, mode, target, logged)
@@ -639,22 +649,25 @@ class ClosedLoop:
         """(p_ref, v_ref, a_ff, yaw) in W: over the target, or where it should be now."""
         cfg, tg, t = self.cfg, d.target, d.t
         if tg is not None and d.mode in ("track", "discover", "land", "go-around"):
-            self.last_target = (t, tg)
             off = cfg.track_offset
             if d.mode == "go-around":   # climb back to the go-around height over the target's track
                 off = (off[0], off[1], cfg.mission.go_around_height_m)
             return tg.point_W(off), tg.v_W, tg.a_W, tg.theta
-        if d.mode == "go-around":
-            up = self.tag_z + cfg.mission.go_around_height_m
-        else:
-            up = self.tag_z + cfg.mission.recovery_altitude_m
-        if self.last_target is None:   # nothing known: climb to the recovery altitude where we are
+        if self.last_target is None:
+            # Nothing known yet: keep the course the flight began with (own velocity; the
+            # approach starts speed matched behind the platform) and search along it as for
+            # a lost target, instead of braking away from a platform not yet seen.
             q = self.own
-            return np.array([q.p_W[0], q.p_W[1], up]), np.zeros(3), np.zeros(3), q.yaw
+            v_h = float(np.hypot(q.v_W[0], q.v_W[1]))
+            heading = math.atan2(q.v_W[1], q.v_W[0]) if v_h > 0.5 else q.yaw
+            self.last_target = (t, TargetState((q.p_W[0], q.p_W[1], self.tag_z), heading, v_h))
         t_last, tg = self.last_target
         lost = t - t_last
-        if d.mode != "go-around":
-            up = min(self.tag_z + cfg.search_max_altitude_m, up + cfg.search_widen_mps * lost)
+        deck_z = float(tg.p_W[2])   # the last estimate's (the navigation's frame, its bias included)
+        if d.mode == "go-around":
+            up = deck_z + cfg.mission.go_around_height_m
+        else:
+            up = deck_z + min(cfg.search_max_altitude_m, cfg.mission.recovery_altitude_m + cfg.search_widen_mps * lost)
         # Lost (recovering, searching, or going around without an estimate): over where the
         # two-wheel model puts the last estimate now, within the geofence around it; after
         # the search horizon, hold over the search's last point.

@@ -132,3 +132,15 @@ def test_below_the_commit_altitude_an_unseen_tag_does_not_go_around():
     assert low.mode == "land" and why == ""                # committed: the last metre is blind
     err, why = mission_step(s, MissionInput(0.1, True, True, 1.5, altitude=0.8), CFG)
     assert err.mode == "go-around" and "error" in why     # a large error still aborts
+
+
+def test_a_committed_landing_goes_on_blind_for_a_while():
+    s = MissionState(mode="land", mode_since=0.0, seen_since=0.0, last_seen=0.0, attempts=1)
+    # below 1 m: neither 1.5 s unseen nor a dropped estimate ends it
+    low, _ = mission_step(s, MissionInput(1.5, False, False, 0.1, altitude=0.5), CFG)
+    assert low.mode == "land"
+    # ... for commit_blind_s (2 s); higher up the lost rules apply as before
+    late, why = mission_step(s, MissionInput(2.1, False, False, 0.1, altitude=0.5), CFG)
+    assert late.mode == "recover" and "lost" in why
+    high, why = mission_step(s, MissionInput(1.5, False, False, 0.1, altitude=1.5), CFG)
+    assert high.mode == "recover"

@@ -266,7 +266,8 @@ def test_a_go_around_when_the_tag_is_hidden_while_landing_and_the_second_attempt
     first = modes.index(("land", "go-around"))
     assert modes[first:first + 3] == [("land", "go-around"), ("go-around", "track"), ("track", "land")]
     ga = res.transitions[first]
-    assert "unseen" in ga.reason and t_land + 1.5 <= ga.t <= t_land + 1.5 + 0.1
+    # unseen counts from the last detection, up to a frame (0.05 s) before the occlusion
+    assert "unseen" in ga.reason and t_land + 1.5 - 0.05 <= ga.t <= t_land + 1.5 + 0.1
     # it climbed back to the go-around height before re-acquiring, then landed
     back = res.transitions[first + 1]
     assert back.t >= t_land + 2.5
