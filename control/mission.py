@@ -91,6 +91,15 @@ class MissionConfig:
                                        doc="[m] climb to this height above the deck to search again (chosen)")
     altitude_tol_m: float = param(0.3, gt=0.0, doc="[m] recovery altitude counts as reached within this")
 
+    def __post_init__(self):
+        _check_timers(self)
+
+
+def _check_timers(cfg: "MissionConfig") -> None:
+    if not cfg.go_around_unseen_s < cfg.lost_timeout_s <= cfg.commit_blind_s:
+        raise ValueError(f"mission timers must satisfy go_around_unseen_s ({cfg.go_around_unseen_s}) < "
+                         f"lost_timeout_s ({cfg.lost_timeout_s}) <= commit_blind_s ({cfg.commit_blind_s})")
+
 
 @dataclass(frozen=True)
 class MissionInput:

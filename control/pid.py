@@ -31,12 +31,12 @@ Gains are chosen and tuned here (the paper gives no numbers), the same on every
 axis: ``kp = 3, kd = 3, ki = 1`` places the poles of ``s^3 + kd s^2 + kp s + ki``
 near the triple pole at -1 rad/s (with the plant's 0.1 s attitude lag: -5.4,
 -3.1, -0.75 +- 0.2j), integral separation ``i_band = 0.6 m`` (so a transient does
-not wind up, while a 3 m/s crosswind's ~0.4 m/s^2 drag (1.5 with the old linear 0.5), is still
-integrated away), ``|ki I| <= 3 m/s^2``, correction limits +-8 m/s^2 horizontally
-and -6..+8 m/s^2 vertically. Tuned on a 5 m/s target from a 1.2 m initial error:
-0.11 m after 5 s, 2 cm after 8 s, < 1 mm after 13 s, with or without a 3 m/s
-crosswind (a softer kp = 1.5, kd = 2.2, ki = 0.15 left 7 cm after 10 s, and 1 m in
-the crosswind).
+not wind up, while a steady crosswind's drag is still integrated away), ``|ki I| <=
+3 m/s^2``, correction limits +-8 m/s^2 horizontally and -6..+8 m/s^2 vertically.
+Tuned on a 5 m/s target from a 1.2 m initial error, with the plant's earlier linear
+0.5 1/s drag (not re-tuned for the M100's body-frame drag): 0.11 m after 5 s, 2 cm
+after 8 s, < 1 mm after 13 s, with or without a 3 m/s crosswind (a softer kp = 1.5,
+kd = 2.2, ki = 0.15 left 7 cm after 10 s, and 1 m in the crosswind).
 """
 
 from __future__ import annotations

@@ -25,7 +25,8 @@ Model (the paper's, with drag on the quadrotor's *air* speed)
     where ``d0 + c xdot`` is the horizontal drag ``(c_x + q_x |va|) va`` on the air
     speed ``va = xdot + v_platform``, linearised about the platform's speed
     (``d0 = (c_x + q_x |vp|) vp``, ``c = c_x + 2 q_x |vp|``): during a landing the
-    relative speed is small (2 m/s against 14 m/s at 14 m/s: 3 % of the drag), and the
+    relative speed is small (at 2 m/s relative on a 14 m/s platform the error is q_x 2^2,
+    0.034 m/s^2 against 3.5 m/s^2 of drag: 1 %), and the
     model stays linear, so its flow stays exact (below).
 
     Sign convention: positive theta tilts the thrust forward (+x), i.e. a positive

@@ -170,8 +170,10 @@ class EKFConfig:
                                   doc="[s] the two initialising measurements must be at most this far "
                                       "apart (10 frames at 20 Hz), else the older one is dropped")
     init_max_speed_mps: float = param(30.0, gt=0.0, le=1000.0,
-                                      doc="[m/s] implied speed above which the two initialising "
-                                          "measurements are taken as inconsistent (3x a 10 m/s platform)")
+                                      doc="[m/s] implied speed above which two initialising (or, for a "
+                                          "tentative start, two gated) measurements are taken as inconsistent "
+                                          "(the airframe's 22 m/s top speed plus margin; a platform near 30 m/s, "
+                                          "which outruns the airframe anyway, can fail this check)")
     init_sigma_omega: float = param(0.5, gt=0.0, le=100.0,
                                     doc="[rad/s] initial yaw-rate std (omega starts at 0): a 20 m radius "
                                         "turn at 10 m/s")
@@ -755,6 +757,7 @@ class TargetEKF:
         n = int(self._meta[kn.RESETS])
         if n != self._resets_seen:
             self._resets_seen = n
+            self._tentative, self._challenger = False, None
             t, t_acc = float(self._cur[kn.LOST_T]), float(self._cur[kn.LOST_TACC])
             self._last_reason = (f"lost target: no accepted measurement for {t - t_acc:.3f} s "
                                  f"(> lost_timeout_s = {self.config.lost_timeout_s} s) at t={t!r} s")

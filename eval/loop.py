@@ -86,21 +86,23 @@ from .faults import FaultInjector, FaultTag
 #: ~7 m/s^2 a 35 deg tilt gives, so the PID's braking from a stopped reference fits)
 _SEARCH_BRAKE_MPS2 = 3.0
 
-def _search_progress(v: float, t: float, fence: float) -> tuple[float, float, float]:
+def _search_progress(v: float, t: float, fence: float, horizon: float = math.inf) -> tuple[float, float, float]:
     """Path length [m], speed [m/s] and deceleration [m/s^2] at ``t`` [s] of a search
     reference that moves along the target's predicted path at its speed ``v`` [m/s] and
     brakes at ``_SEARCH_BRAKE_MPS2`` to stop at path length ``fence`` [m] (the distance
-    from the start is at most the path length: the geofence holds)."""
+    from the start is at most the path length: the geofence holds), or earlier, so that it
+    has stopped by ``horizon`` [s] (the search's end: no jump from full speed to a hold)."""
     a = _SEARCH_BRAKE_MPS2
     if v <= 1e-6:
         return 0.0, 0.0, 0.0
-    v0 = min(v, math.sqrt(2.0 * a * fence))      # too fast to stop inside: start slower
-    t_b = max(0.0, (fence - v0 * v0 / (2.0 * a)) / v0)
+    v0 = min(v, math.sqrt(2.0 * a * fence), a * horizon)   # too fast to stop in time: start slower
+    stop = min(fence, v0 * horizon - v0 * v0 / (2.0 * a))  # path length where it comes to rest
+    t_b = max(0.0, (stop - v0 * v0 / (2.0 * a)) / v0)
     if t <= t_b:
         return v0 * t, v0, 0.0
-    tau = min(t - t_b, v0 / a)
+    tau = t - t_b
     if tau >= v0 / a:
-        return fence, 0.0, 0.0
+        return v0 * t_b + v0 * v0 / (2.0 * a), 0.0, 0.0
     return v0 * t_b + v0 * tau - 0.5 * a * tau * tau, v0 - a * tau, a
 
 
@@ -177,8 +179,8 @@ class LandConfig:
     geofence_radius_m: float = param(200.0, gt=0.0, le=100_000.0,
                                      doc="[m] geofence around where the target was last known: the search's "
                                          "reference runs along the predicted path and brakes (3 m/s^2) to stop "
-                                         "within 90% of this path length (chosen: a 10 s search at 14 m/s fits); "
-                                         "when the search ends the quadrotor holds over its last point")
+                                         "within 90% of this path length and by search_horizon_s (chosen: a 10 s "
+                                         "search at 14 m/s fits); then the quadrotor holds there")
     max_time_s: float = param(40.0, gt=0.0, le=3600.0, doc="give up after this much simulated time [s]")
 
     def __post_init__(self):
@@ -671,8 +673,7 @@ class ClosedLoop:
         # Lost (recovering, searching, or going around without an estimate): over where the
         # two-wheel model puts the last estimate now, within the geofence around it; after
         # the search horizon, hold over the search's last point.
-        s_path, speed, decel = _search_progress(abs(tg.v), min(lost, cfg.search_horizon_s),
-                                                0.9 * cfg.geofence_radius_m)
+        s_path, speed, decel = _search_progress(abs(tg.v), lost, 0.9 * cfg.geofence_radius_m, cfg.search_horizon_s)
         pred = tg.predict(s_path / abs(tg.v)) if abs(tg.v) > 1e-6 else tg
         p_ref = np.array([pred.p_W[0], pred.p_W[1], up])
         if lost >= cfg.search_horizon_s or speed <= 0.0:

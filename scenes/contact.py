@@ -14,7 +14,11 @@ Rigid body
     autopilot's attitude loop, levelling roll and pitch (PD with the plant's attitude
     time constant, ``wn = 1 / tau_attitude``, critically damped), its authority scaled by
     the thrust left (``min(1, thrust / g)``: a cut motor steers nothing). Semi-implicit
-    Euler at ``rate_hz`` (2 kHz: 40x the gear's vertical natural frequency, stable).
+    Euler at ``rate_hz`` (2 kHz: 40x the gear's vertical natural frequency). The
+    regularised friction is explicit: above ~54 N of total normal force (impacts peak at
+    100-200 N) it chatters, by ~3 cm/s of slip and ~10 deg/s of rate, bounded (the friction
+    saturates) and gone once the load is back to the weight. The body rate starts at zero
+    at first contact (the flight plant's attitude is first-order, without a rate state).
 
 Gear and contact
     Four feet at ``(+-gear_half_length, +-gear_half_width, -gear_height)`` in B (a skid
@@ -28,7 +32,7 @@ Gear and contact
 
 Outcome (:class:`Touchdown`)
     Success: all four feet in contact, the body's velocity relative to the deck below
-    ``settle_speed`` and its rate below ``settle_rate_deg`` for ``settle_hold_s``, with
+    ``settle_speed`` and its roll/pitch rate below ``settle_rate_deg`` for ``settle_hold_s``, with
     every foot inside the deck outline. Failures, each named (``failure_mode``):
     ``missed the deck`` (first contact with the ground), ``too hard`` / ``too fast
     sideways`` (first-contact speed relative to the deck past the gear's stated limits),
@@ -78,7 +82,7 @@ class TouchdownConfig:
                                             "contact (chosen: above it a skid snags)")
     motor_tau_s: float = param(0.05, gt=0.0, le=2.0, doc="[s] thrust decay time constant after contact (chosen)")
     settle_speed: float = param(0.05, gt=0.0, doc="[m/s] at rest: body speed relative to the deck below this")
-    settle_rate_deg: float = param(5.0, gt=0.0, doc="[deg/s] at rest: body rate below this")
+    settle_rate_deg: float = param(5.0, gt=0.0, doc="[deg/s] at rest: roll/pitch rate below this")
     settle_hold_s: float = param(0.3, gt=0.0, doc="[s] at rest this long")
     tip_margin_deg: float = param(10.0, ge=0.0, le=45.0,
                                   doc="[deg] tipped over: roll or pitch relative to the deck past the gear's tip-over "
@@ -173,9 +177,10 @@ def _first_report(q, ps: PlatformState, deck, cfg: TouchdownConfig) -> Touchdown
     """The first-contact part of the report (and, past the gear's limits, its verdict)."""
     p = np.asarray(q.p_W, dtype=float)
     f = p + feet_B(cfg) @ q.R_WB.T
-    surf = np.where(_over_deck(_deck_local(f, ps), deck), deck.deck_height, 0.0)
+    over = _over_deck(_deck_local(f, ps), deck)
+    surf = np.where(over, deck.deck_height, 0.0)
     low = int(np.argmin(f[:, 2] - surf))
-    on_deck = bool(surf[low] > 0.0)
+    on_deck = bool(over[low])   # (by the outline: a deck at ground level is still the deck)
     off = _deck_local(p[None], ps)[0]
     v_rel = np.asarray(q.v_W, dtype=float) - _deck_velocity(p[None], ps)[0]
     descent, horiz = float(-v_rel[2]), float(math.hypot(v_rel[0], v_rel[1]))
@@ -219,10 +224,11 @@ class _Body:
 
 
 def _contact_forces(b: _Body, ps: PlatformState, deck, cfg: TouchdownConfig, feet: np.ndarray):
-    """(force_W (3,), torque_B (3,), normal forces (4,), surface under each foot (4,), feet_W)."""
+    """(force_W (3,), torque_B (3,), normal forces (4,), each foot over the deck (4,), feet_W)."""
     r_W = feet @ b.R.T
     f = b.p + r_W
-    surf = np.where(_over_deck(_deck_local(f, ps), deck), deck.deck_height, 0.0)
+    over = _over_deck(_deck_local(f, ps), deck)
+    surf = np.where(over, deck.deck_height, 0.0)
     vf = b.v + np.cross(b.R @ b.w, r_W)
     pen = surf - f[:, 2]
     n = np.where(pen > 0.0, np.maximum(0.0, cfg.stiffness_n_per_m * pen - cfg.damping_ns_per_m * vf[:, 2]), 0.0)
@@ -230,7 +236,7 @@ def _contact_forces(b: _Body, ps: PlatformState, deck, cfg: TouchdownConfig, fee
     ft = -cfg.friction_mu * n[:, None] * u / np.sqrt((u * u).sum(axis=1) + cfg.friction_eps ** 2)[:, None]
     F = np.column_stack([ft, n])
     torque_B = b.R.T @ np.cross(r_W, F).sum(axis=0)
-    return F.sum(axis=0), torque_B, n, surf, f
+    return F.sum(axis=0), torque_B, n, over, f
 
 
 def _aero_and_thrust(b: _Body, thrust: float, wind_W: np.ndarray, plant) -> np.ndarray:
@@ -254,15 +260,16 @@ def _attitude_torque(b: _Body, thrust: float, plant) -> np.ndarray:
     return auth * J * (-wn * wn * e - 2.0 * wn * np.array([b.w[0], b.w[1], 0.0]))
 
 
-def _verdict(b: _Body, ps: PlatformState, deck, cfg: TouchdownConfig, n: np.ndarray, surf: np.ndarray,
-             f: np.ndarray, tip: tuple[float, float]) -> str | None:
+def _verdict(b: _Body, deck, cfg: TouchdownConfig, over: np.ndarray, f: np.ndarray,
+             tip: tuple[float, float]) -> str | None:
     """A failure seen now, or None."""
-    if np.any((surf == 0.0) & (f[:, 2] < deck.deck_height - 0.05)) and deck.deck_height > 0.05:
+    if np.any(~over & (f[:, 2] < deck.deck_height - 0.05)):
         return "off the edge"
-    rel = b.R.T @ frames.rot_z(ps.theta)   # deck level: its tilt relative to the body's
-    z_deck_B = rel[:, 2]
-    roll = math.atan2(-z_deck_B[1], z_deck_B[2])
-    pitch = math.atan2(z_deck_B[0], math.hypot(z_deck_B[1], z_deck_B[2]))
+    # The deck is level: the body's roll and pitch relative to it are those of the deck's
+    # normal seen from the body, z_B . e_z etc. (magnitudes are what the tip-over test needs).
+    z_up_B = b.R[2, :]                      # world z in body axes
+    roll = math.atan2(z_up_B[1], z_up_B[2])
+    pitch = math.atan2(-z_up_B[0], math.hypot(z_up_B[1], z_up_B[2]))
     m = math.radians(cfg.tip_margin_deg)
     if abs(roll) > tip[0] + m or abs(pitch) > tip[1] + m:
         return "tipped over"
@@ -291,7 +298,7 @@ def settle(q, ps: PlatformState, motion: _motion.MotionConfig, deck, plant, cfg:
     n_steps = int(math.ceil(cfg.max_settle_s * cfg.rate_hz))
     for k in range(1, n_steps + 1):
         thrust = contact_thrust + (q.thrust - contact_thrust) * math.exp(-k * h / cfg.motor_tau_s)
-        F, tq, n, surf, f = _contact_forces(b, ps, deck, cfg, feet)
+        F, tq, n, over, f = _contact_forces(b, ps, deck, cfg, feet)
         peak = max(peak, float(n.sum()))
         a = _aero_and_thrust(b, thrust, wind, plant) + F / plant.mass_kg - np.array([0.0, 0.0, plant.g])
         tau = tq + _attitude_torque(b, thrust, plant)
@@ -300,7 +307,7 @@ def settle(q, ps: PlatformState, motion: _motion.MotionConfig, deck, plant, cfg:
         b.w = b.w + h * (tau - np.cross(b.w, J * b.w)) / J
         b.R = b.R @ _exp_so3(h * b.w)
         ps = _motion.advance(motion, ps, h, substep=h)
-        mode = _verdict(b, ps, deck, cfg, n, surf, f, tip)
+        mode = _verdict(b, deck, cfg, over, f, tip)
         if mode is not None:
             break
         airborne = airborne + h if not np.any(n > 0.0) else 0.0

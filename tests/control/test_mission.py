@@ -144,3 +144,10 @@ def test_a_committed_landing_goes_on_blind_for_a_while():
     assert late.mode == "recover" and "lost" in why
     high, why = mission_step(s, MissionInput(1.5, False, False, 0.1, altitude=1.5), CFG)
     assert high.mode == "recover"
+
+
+def test_mission_timers_must_be_ordered():
+    with pytest.raises(ValueError, match="go_around_unseen_s"):
+        MissionConfig(commit_blind_s=0.8)
+    with pytest.raises(ValueError, match="lost_timeout_s"):
+        MissionConfig(go_around_unseen_s=1.5)

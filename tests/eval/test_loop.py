@@ -349,3 +349,9 @@ def test_search_progress_cruises_then_brakes_to_stop_at_the_fence():
     assert speed == pytest.approx(math.sqrt(2 * A * 20.0))
     samples = [_search_progress(v, t, fence)[0] for t in np.linspace(0, 30, 301)]
     assert max(samples) <= fence and all(b >= a for a, b in zip(samples, samples[1:]))
+    # a horizon before the fence: at rest by the horizon, cruising then braking into it
+    s_end, speed, _ = _search_progress(v, 10.0, 1000.0, horizon=10.0)
+    assert speed == pytest.approx(0.0, abs=1e-9) and s_end == pytest.approx(v * 10.0 - v * v / (2 * A))
+    assert _search_progress(v, 9.0, 1000.0, horizon=10.0)[1] == pytest.approx(A * 1.0)
+    assert _search_progress(v, 2.0, 1000.0, horizon=2.0)[1] == pytest.approx(0.0, abs=1e-9)   # starts slower
+    assert _search_progress(v, 0.0, 1000.0, horizon=2.0)[1] == pytest.approx(A * 2.0)

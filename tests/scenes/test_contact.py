@@ -110,3 +110,11 @@ def test_a_turning_deck_carries_the_vehicle_round():
     ice = C.settle(q, ps, MotionConfig(profile="circle", speed=5.0, turn_radius=10.0), DECK, PLANT,
                    dataclasses.replace(TD, friction_mu=0.1))
     assert ice.failure_mode == "off the edge"
+
+
+def test_a_deck_at_ground_level_is_still_the_deck():
+    low_deck = PlatformConfig(deck_size=(1.2, 1.0), deck_height=0.0)
+    ps = PlatformState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    q = QuadState(0.0, [0.0, 0.0, TD.gear_height - 1e-6], [0.0, 0.0, -0.4], (0.0, 0.0, 0.0), 0.0)
+    td = C.settle(q, ps, still(), low_deck, PLANT, TD)
+    assert td.on_deck and td.success
