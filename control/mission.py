@@ -174,8 +174,7 @@ def mission_step(state: MissionState, inp: MissionInput,
     if mode in ("track", "land", "go-around"):
         unseen = math.inf if last_seen is None else t - last_seen
         # a go-around has its own timeout; a committed landing flies its last metre blind
-        committed = (mode == "land" and math.isfinite(inp.altitude) and inp.altitude < cfg.commit_altitude_m
-                     and unseen <= cfg.commit_blind_s + _EPS)
+        committed = mode == "land" and _below_commit(inp, cfg) and unseen <= cfg.commit_blind_s + _EPS
         keep = mode == "go-around" or committed
         if unseen > cfg.lost_timeout_s + _EPS and not keep:
             return _enter(s, "recover", t), (f"target lost: no detection for {unseen:.2f} s "
@@ -188,6 +187,11 @@ def mission_step(state: MissionState, inp: MissionInput,
         return _enter(s, "discover", t), (f"recovery altitude reached ({inp.altitude:.2f} m >= "
                                           f"{cfg.recovery_altitude_m - cfg.altitude_tol_m:.2f} m), searching")
     return s, ""
+
+
+def _below_commit(inp: MissionInput, cfg: MissionConfig) -> bool:
+    """Below the commit altitude: the landing is committed (module doc)."""
+    return math.isfinite(inp.altitude) and inp.altitude < cfg.commit_altitude_m
 
 
 def _track_step(s: MissionState, inp: MissionInput, cfg: MissionConfig, unseen: float) -> tuple[MissionState, str]:
@@ -205,8 +209,7 @@ def _land_step(s: MissionState, inp: MissionInput, cfg: MissionConfig, unseen: f
     t, err = float(inp.t), inp.position_error
     if math.isfinite(err) and err > cfg.abort_error_m:
         return _enter(s, "go-around", t), f"abort landing: error {err:.2f} m > {cfg.abort_error_m:.2f} m, go around"
-    low = math.isfinite(inp.altitude) and inp.altitude < cfg.commit_altitude_m
-    if unseen > cfg.go_around_unseen_s + _EPS and not low:
+    if unseen > cfg.go_around_unseen_s + _EPS and not _below_commit(inp, cfg):
         return _enter(s, "go-around", t), (f"abort landing: tag unseen for {unseen:.2f} s "
                                            f"(> {cfg.go_around_unseen_s:.2f} s), go around")
     return s, ""

@@ -777,15 +777,27 @@ class TargetEKF:
         """A gated measurement while the start is tentative: the first is kept; a second
         consistent with it restarts the filter from the two (the initialisation's checks)."""
         c, self._challenger = self._challenger, m
-        if c is not None:
-            dt = abs(m.t - c.t)
-            if 0.0 < dt <= self.config.init_max_gap_s and \
-                    float(np.linalg.norm(m.z - c.z)) / dt <= self.config.init_max_speed_mps:
-                self.reset(f"start not confirmed: measurements at t={c.t!r} s and t={m.t!r} s were gated and "
-                           "agree with each other")
-                self._pending = c
-                return self._init_step(m)
+        if c is not None and self._pair_problem(*sorted((c, m), key=lambda x: x.t)) is None:
+            self.reset(f"start not confirmed: measurements at t={c.t!r} s and t={m.t!r} s were gated and "
+                       "agree with each other")
+            self._pending = c
+            return self._init_step(m)
         return _result("gated", _gated_reason(nis, self._gate) + " (start not yet confirmed)", m.t, nis)
+
+    def _pair_problem(self, a: _Meas, b: _Meas) -> str | None:
+        """Why measurements ``a`` and then ``b`` (``a.t <= b.t``) cannot start the filter
+        (the newer one is kept), or None."""
+        cfg = self.config
+        dt = b.t - a.t
+        if dt <= 0.0:
+            return "same capture time as the kept measurement: replaced it"
+        if dt > cfg.init_max_gap_s:
+            return (f"{dt:.3f} s after the kept measurement (> init_max_gap_s = {cfg.init_max_gap_s} s): "
+                    "kept the newer one")
+        speed = float(np.linalg.norm(b.z - a.z)) / dt
+        if speed > cfg.init_max_speed_mps:
+            return f"implied speed {speed:.1f} m/s > init_max_speed_mps = {cfg.init_max_speed_mps}: kept the newer one"
+        return None
 
     def _init_step(self, m: _Meas) -> UpdateResult:
         cfg = self.config
@@ -794,19 +806,11 @@ class TargetEKF:
             self._pending = m
             return _result("pending", "first measurement kept; the filter initialises from the next", m.t)
         a, b = (p, m) if p.t <= m.t else (m, p)
+        why = self._pair_problem(a, b)
+        if why is not None:
+            self._pending = b   # (at equal times b is m, the new one)
+            return _result("pending", why, m.t)
         dt = b.t - a.t
-        if dt <= 0.0:
-            self._pending = m
-            return _result("pending", "same capture time as the kept measurement: replaced it", m.t)
-        if dt > cfg.init_max_gap_s:
-            self._pending = b
-            return _result("pending", f"{dt:.3f} s after the kept measurement (> init_max_gap_s = "
-                           f"{cfg.init_max_gap_s} s): kept the newer one", m.t)
-        speed = float(np.linalg.norm(b.z - a.z)) / dt
-        if speed > cfg.init_max_speed_mps:
-            self._pending = b
-            return _result("pending", f"implied speed {speed:.1f} m/s > init_max_speed_mps = "
-                           f"{cfg.init_max_speed_mps}: kept the newer one", m.t)
         x0, P0 = init_from_two(a.z, a.R, b.z, b.R, dt, cfg.init_sigma_omega)
         self._pending = None
         if kn.MARGIN > len(self._ring) // kn.ROW_LEN:

@@ -86,6 +86,7 @@ from .faults import FaultInjector, FaultTag
 #: ~7 m/s^2 a 35 deg tilt gives, so the PID's braking from a stopped reference fits)
 _SEARCH_BRAKE_MPS2 = 3.0
 
+
 def _search_progress(v: float, t: float, fence: float, horizon: float = math.inf) -> tuple[float, float, float]:
     """Path length [m], speed [m/s] and deceleration [m/s^2] at ``t`` [s] of a search
     reference that moves along the target's predicted path at its speed ``v`` [m/s] and
@@ -174,8 +175,8 @@ class LandConfig:
                                     doc="[m/s] while searching, climb on at this rate above the recovery altitude, so "
                                         "the camera's footprint widens as the prediction's uncertainty grows (chosen)")
     search_max_altitude_m: float = param(9.0, gt=0.0, le=200.0,
-                                         doc="[m] highest search altitude above the deck (chosen: the default 0.6 m "
-                                             "tag still spans ~15 px at 320 px and 70 deg)")
+                                         doc="[m] highest search altitude above the deck (chosen: the default 0.5 m "
+                                             "tag still spans ~13 px at 320 px and 70 deg)")
     geofence_radius_m: float = param(200.0, gt=0.0, le=100_000.0,
                                      doc="[m] geofence around where the target was last known: the search's "
                                          "reference runs along the predicted path and brakes (3 m/s^2) to stop "

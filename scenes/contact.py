@@ -56,6 +56,7 @@ from .. import frames
 from ..config import configclass, param
 from . import motion as _motion
 from .motion import PlatformState
+from .plant import body_drag
 
 __all__ = ["TouchdownConfig", "Touchdown", "DeckLike", "feet_B", "tip_over_angles", "first_contact", "settle"]
 
@@ -166,19 +167,24 @@ def _deck_velocity(p_W: np.ndarray, ps: PlatformState) -> np.ndarray:
     return np.column_stack([ps.v * c - ps.omega * ry, ps.v * s + ps.omega * rx, np.zeros(len(p_W))])
 
 
+def _feet_over(p_W, R_WB, feet: np.ndarray, ps: PlatformState, deck):
+    """Feet (4, 3) [m] in W of a body at ``p_W`` (3,), ``R_WB`` (3, 3); whether each is over
+    the deck's outline (4,); the surface height under each (4,) (the deck top or the ground)."""
+    f = np.asarray(p_W, dtype=float) + feet @ np.asarray(R_WB, dtype=float).T
+    over = _over_deck(_deck_local(f, ps), deck)
+    return f, over, np.where(over, deck.deck_height, 0.0)
+
+
 def first_contact(p_W, R_WB, ps: PlatformState, deck, cfg: TouchdownConfig) -> bool:
     """Whether a foot of a body at ``p_W`` (3,), ``R_WB`` (3, 3) is at or below the surface under it."""
-    f = np.asarray(p_W, dtype=float) + feet_B(cfg) @ np.asarray(R_WB, dtype=float).T
-    surface = np.where(_over_deck(_deck_local(f, ps), deck), deck.deck_height, 0.0)
+    f, _, surface = _feet_over(p_W, R_WB, feet_B(cfg), ps, deck)
     return bool(np.any(f[:, 2] <= surface))
 
 
 def _first_report(q, ps: PlatformState, deck, cfg: TouchdownConfig) -> Touchdown:
     """The first-contact part of the report (and, past the gear's limits, its verdict)."""
     p = np.asarray(q.p_W, dtype=float)
-    f = p + feet_B(cfg) @ q.R_WB.T
-    over = _over_deck(_deck_local(f, ps), deck)
-    surf = np.where(over, deck.deck_height, 0.0)
+    f, over, surf = _feet_over(p, q.R_WB, feet_B(cfg), ps, deck)
     low = int(np.argmin(f[:, 2] - surf))
     on_deck = bool(over[low])   # (by the outline: a deck at ground level is still the deck)
     off = _deck_local(p[None], ps)[0]
@@ -225,10 +231,8 @@ class _Body:
 
 def _contact_forces(b: _Body, ps: PlatformState, deck, cfg: TouchdownConfig, feet: np.ndarray):
     """(force_W (3,), torque_B (3,), normal forces (4,), each foot over the deck (4,), feet_W)."""
-    r_W = feet @ b.R.T
-    f = b.p + r_W
-    over = _over_deck(_deck_local(f, ps), deck)
-    surf = np.where(over, deck.deck_height, 0.0)
+    f, over, surf = _feet_over(b.p, b.R, feet, ps, deck)
+    r_W = f - b.p
     vf = b.v + np.cross(b.R @ b.w, r_W)
     pen = surf - f[:, 2]
     n = np.where(pen > 0.0, np.maximum(0.0, cfg.stiffness_n_per_m * pen - cfg.damping_ns_per_m * vf[:, 2]), 0.0)
@@ -241,11 +245,8 @@ def _contact_forces(b: _Body, ps: PlatformState, deck, cfg: TouchdownConfig, fee
 
 def _aero_and_thrust(b: _Body, thrust: float, wind_W: np.ndarray, plant) -> np.ndarray:
     """Mass-normalised thrust plus body-frame drag (the plant's model) [m/s^2] in W."""
-    dg = plant.drag
-    u = b.R.T @ (b.v - wind_W)
-    kxy = dg.lin_xy + dg.quad_xy * math.hypot(u[0], u[1])
-    d = np.array([kxy * u[0], kxy * u[1], (dg.lin_z + dg.quad_z * abs(u[2])) * u[2]])
-    return b.R @ (np.array([0.0, 0.0, thrust]) - d)
+    u = (b.R.T @ (b.v - wind_W)).tolist()
+    return b.R @ (np.array([0.0, 0.0, thrust]) - np.array(body_drag(*u, plant.drag)))
 
 
 def _attitude_torque(b: _Body, thrust: float, plant) -> np.ndarray:
@@ -330,7 +331,7 @@ def _outcome(first: Touchdown, b: _Body, ps: PlatformState, deck, cfg: Touchdown
     settle_time = None
     if mode is None and rest >= cfg.settle_hold_s:
         settle_time = t_end - first.t - cfg.settle_hold_s
-        inside = _over_deck(_deck_local(b.p + feet @ b.R.T, ps), deck)
+        inside = _feet_over(b.p, b.R, feet, ps, deck)[1]
         if not np.all(inside):
             mode = "off the edge"
     elif mode is None:

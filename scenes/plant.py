@@ -77,6 +77,7 @@ __all__ = [
     "PlantConfig",
     "Drag",
     "calibrate_drag",
+    "body_drag",
     "WindConfig",
     "GimbalConfig",
     "QuadState",
@@ -173,6 +174,14 @@ class Drag:
     quad_xy: float
     lin_z: float
     quad_z: float
+
+
+def body_drag(ux: float, uy: float, uz: float, dg: Drag) -> tuple[float, float, float]:
+    """The mass-normalised drag (class :class:`Drag`) [m/s^2] in B of the air velocity
+    ``(ux, uy, uz)`` [m/s] in B (the plant's and the touchdown's one model)."""
+    kxy = dg.lin_xy + dg.quad_xy * math.sqrt(ux * ux + uy * uy)
+    kz = dg.lin_z + dg.quad_z * abs(uz)
+    return kxy * ux, kxy * uy, kz * uz
 
 
 def calibrate_drag(cfg: "PlantConfig") -> Drag:
@@ -324,10 +333,7 @@ def _deriv(s: list[float], rc: float, pc: float, thrust: float, yaw_c: float, ya
     # Body-frame drag on the air velocity (class Drag): d_B, then back to W.
     ax, ay, az = s[3] - w[0], s[4] - w[1], s[5] - w[2]
     ux, uy, uz = xx * ax + xy * ay + xz * az, yx * ax + yy * ay + yz * az, bx * ax + by * ay + bz * az
-    dg = cfg.drag
-    kxy = dg.lin_xy + dg.quad_xy * math.sqrt(ux * ux + uy * uy)
-    kz = dg.lin_z + dg.quad_z * abs(uz)
-    dx, dy, dz = kxy * ux, kxy * uy, kz * uz
+    dx, dy, dz = body_drag(ux, uy, uz, cfg.drag)
     rmax = math.radians(cfg.attitude_rate_max_deg)
     return [
         s[3], s[4], s[5],
