@@ -7,7 +7,14 @@ rate [rad/s], vertical speed [m/s]. Continuous model with white-noise inputs::
     xdot = [v cos(theta), v sin(theta), v_z, omega, n_v, n_omega, n_vz]
 
 ``n_v, n_omega, n_vz`` have intensities (power spectral densities)
-``q = (q_v [m^2/s^3], q_omega [rad^2/s^3], q_vz [m^2/s^3])``. The measurement is
+``q = (q_v [m^2/s^3], q_omega [rad^2/s^3], q_vz [m^2/s^3])``. The frame the target is
+tracked in may itself wander: the closed loop measures the target from the quadrotor's
+NAVIGATION position, so the fast jitter of that estimate (``scenes.navigation``) moves
+every measured target with it. That is not measurement noise (it is correlated over ~1 s,
+far longer than a frame, and the frame it moves is the one the filter's estimate and the
+landing live in) but motion of the frame: ``q_frame = (q_h, q_z)`` [m^2/s] adds white
+velocity noise on x, y and z, a random walk of the position states on top of the
+platform's own motion (0 by default: a fixed frame). The measurement is
 the tag position ``z = [x, y, z] + noise`` (from :mod:`alight.estimation.chain`),
 ``H = [I3 0]``.
 
@@ -152,6 +159,13 @@ class EKFConfig:
     q_vz: float = param(1e-4, ge=0.0, le=1e4,
                         doc="[m^2/s^3] vertical-acceleration intensity: a ground platform keeps its "
                             "height, so small (1 cm/s per second of vertical-speed random walk)")
+    q_frame: tuple[float, float] = param((0.0, 0.0), ge=0.0, le=1e4,
+                                         doc="[m^2/s] frame-motion intensities (horizontal x, y; vertical z): "
+                                             "white velocity noise on the position states, for a target "
+                                             "tracked in a frame that itself wanders (the navigation frame, "
+                                             "whose fast position jitter moves every measured target with it; "
+                                             "module doc). 0: a fixed frame. The closed loop adds its "
+                                             "navigation preset's (estimation.measurement.OwnStateNoise.frame_q)")
     meas_sigma_m: tuple[float, float, float] = param((0.05, 0.05, 0.05), gt=0.0, le=100.0,
                                                      doc="[m] default per-axis std of the tag position "
                                                          "in W (x, y, z) when update() gets no R: "
@@ -343,8 +357,9 @@ def continuous_jacobian_A(x: np.ndarray) -> np.ndarray:
     return A
 
 
-def process_noise_Q(x: np.ndarray, dt: float, q) -> np.ndarray:
-    """Discrete process noise (7, 7) over ``dt`` [s] from intensities ``q`` (3,).
+def process_noise_Q(x: np.ndarray, dt: float, q, q_frame=(0.0, 0.0)) -> np.ndarray:
+    """Discrete process noise (7, 7) over ``dt`` [s] from intensities ``q`` (3,) and the
+    frame-motion intensities ``q_frame`` (2,).
 
     Van Loan for the model linearised at x (module doc). The three noise channels
     are independent, so Q is a sum; with c, s = cos, sin theta and W a Wiener
@@ -354,21 +369,26 @@ def process_noise_Q(x: np.ndarray, dt: float, q) -> np.ndarray:
 
     * n_v: v = W, along-track position (c, s) * I1;
     * n_omega: omega = W, theta = I1, cross-track position v (-s, c) * I2;
-    * n_vz: v_z = W, z = I1.
+    * n_vz: v_z = W, z = I1;
+    * frame motion (``q_frame`` = (q_h, q_z) [m^2/s]): white velocity on x, y (q_h) and
+      z (q_z) directly, ``q_h dt`` and ``q_z dt`` on the position diagonal (nothing else
+      depends on the positions, so the Van Loan integral is just that).
 
     (``kernels.add_process_noise`` adds these entries.)
     """
     qv, qw, qz = (float(e) for e in q)
+    qfh, qfz = (float(e) for e in q_frame)
     th, v = float(x[3]), float(x[4])
     Q = [0.0] * (N_X * N_X)
-    kn.add_process_noise(Q, 0, math.cos(th), math.sin(th), v, float(dt), qv, qw, qz)
+    kn.add_process_noise(Q, 0, math.cos(th), math.sin(th), v, float(dt), qv, qw, qz, qfh, qfz)
     return np.array(Q).reshape(N_X, N_X)
 
 
-def ekf_predict(x: np.ndarray, P: np.ndarray, dt: float, q) -> tuple[np.ndarray, np.ndarray]:
+def ekf_predict(x: np.ndarray, P: np.ndarray, dt: float, q, q_frame=(0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
     """One EKF prediction over ``dt`` [s] >= 0.
 
-    x (7,) state, P (7, 7) covariance, q (3,) noise intensities (module doc).
+    x (7,) state, P (7, 7) covariance, q (3,) noise intensities, q_frame (2,) the
+    frame-motion intensities (module doc).
     Returns new arrays (x (7,), P (7, 7)) with ``P = F P F^T + Q`` (not symmetrised:
     symmetric to rounding, and every update symmetrises).
     """
@@ -376,7 +396,8 @@ def ekf_predict(x: np.ndarray, P: np.ndarray, dt: float, q) -> tuple[np.ndarray,
         raise ValueError(f"dt: must be finite and >= 0, got {dt!r}")
     s = _floats(x, N_X) + _floats(P, N_X * N_X)
     qv, qw, qz = (float(e) for e in q)
-    kn.predict_block(s, 0, float(dt), qv, qw, qz)
+    qfh, qfz = (float(e) for e in q_frame)
+    kn.predict_block(s, 0, float(dt), qv, qw, qz, qfh, qfz)
     return np.array(s[:N_X]), np.array(s[N_X:]).reshape(N_X, N_X)
 
 
@@ -529,6 +550,7 @@ class TargetEKF:
         cur[kn.T] = cur[kn.TACC] = cur[kn.LOST_T] = cur[kn.LOST_TACC] = math.nan
         cur[kn.H] = 1.0 / config.rate_hz
         cur[kn.QV], cur[kn.QW], cur[kn.QZ] = config.q
+        cur[kn.QFH], cur[kn.QFZ] = config.q_frame
         cur[kn.GATE] = _INF if self._gate is None else self._gate
         cur[kn.LOST] = config.lost_timeout_s
         cur[kn.DELAY] = config.delay_buffer_s

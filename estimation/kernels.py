@@ -24,7 +24,7 @@ Buffers (offsets are module constants)
   scratch;
 * ``cur`` (CUR_LEN,): the filter's block at offset 0, then ``[t, t_acc, initialised,
   t and t_acc of the last lost-target reset, h, q_v, q_omega, q_vz, gate,
-  lost_timeout_s, delay_buffer_s]``; ``t``/``t_acc`` are NaN for None, ``gate`` +inf
+  lost_timeout_s, delay_buffer_s, q_frame (horizontal, vertical)]``; ``t``/``t_acc`` are NaN for None, ``gate`` +inf
   when gating is off;
 * ``ring`` (rows * ROW_LEN,): the history, a circular buffer of rows ``[t, t_acc, kind,
   x, P, z, R]`` (the state right after each step, and the measurement of an update
@@ -49,8 +49,8 @@ N_XP = 56                     # x (7) + P (49)
 Z_AT, R_AT, W_AT = 56, 59, 68  # z (3), R (9), scratch (63): K (21), M (21), rows 0-2 of P (21)
 BLOCK = 131
 # cur layout after the block
-T, TACC, INIT, LOST_T, LOST_TACC, H, QV, QW, QZ, GATE, LOST, DELAY = range(BLOCK, BLOCK + 12)
-CUR_LEN = BLOCK + 12
+T, TACC, INIT, LOST_T, LOST_TACC, H, QV, QW, QZ, GATE, LOST, DELAY, QFH, QFZ = range(BLOCK, BLOCK + 14)
+CUR_LEN = BLOCK + 14
 # ring rows: [t, t_acc, kind] then cur[0:68] (x, P, z, R)
 ROW_LEN = 71
 PREDICT, MEAS, INIT_ROW = 0.0, 1.0, 2.0
@@ -134,11 +134,12 @@ _Q_DIAG = (0, 8, 16, 24, 32, 40, 48)
 _Q_PAIRS = ((1, 7), (3, 21), (4, 28), (5, 35), (10, 22), (11, 29), (12, 36), (20, 44), (26, 38))
 
 
-def add_process_noise(s, p, c, sn, v, dt, qv, qw, qz):
+def add_process_noise(s, p, c, sn, v, dt, qv, qw, qz, qfh, qfz):
     """Add the discrete process noise Q over ``dt`` to the row-major 7 x 7 ``s[p:p+49]``.
 
     c, sn: cos, sin of theta and v at the start of the step; qv, qw, qz the
-    intensities. Derivation (Wiener-process moments) in ``ekf.process_noise_Q``.
+    intensities; qfh, qfz the frame-motion intensities (white velocity on x, y and on z).
+    Derivation (Wiener-process moments) in ``ekf.process_noise_Q``.
     """
     d2 = dt * dt
     d3 = d2 * dt
@@ -147,7 +148,8 @@ def add_process_noise(s, p, c, sn, v, dt, qv, qw, qz):
     pv = qv * d2 / 2.0
     pth = qw * v * d2 * d2 / 8.0
     pw = qw * v * d3 / 6.0
-    diag = (c * c * a11 + sn * sn * n22, sn * sn * a11 + c * c * n22, qz * d3 / 3.0, qw * d3 / 3.0,
+    diag = (c * c * a11 + sn * sn * n22 + qfh * dt, sn * sn * a11 + c * c * n22 + qfh * dt,
+            qz * d3 / 3.0 + qfz * dt, qw * d3 / 3.0,
             qv * dt, qw * dt, qz * dt)
     off = (c * sn * (a11 - n22), -sn * pth, c * pv, -sn * pw, c * pth, sn * pv, c * pw,
            qz * d2 / 2.0, qw * d2 / 2.0)
@@ -159,7 +161,7 @@ def add_process_noise(s, p, c, sn, v, dt, qv, qw, qz):
         s[p + j] += off[k]
 
 
-def predict_block(s, o, dt, qv, qw, qz):
+def predict_block(s, o, dt, qv, qw, qz, qfh, qfz):
     """In place on ``s[o:o+56] = [x, P]``: ``x <- f(x, dt)``, ``P <- F P F^T + Q(x_prior, dt)``.
 
     ``F`` is the identity plus entries (0, 3..5), (1, 3..5), (2, 6), (3, 5), so ``F P``
@@ -181,7 +183,7 @@ def predict_block(s, o, dt, qv, qw, qz):
         s[r + 1] += f13 * m3 + f14 * m4 + f15 * m5
         s[r + 2] += dt * m6
         s[r + 3] = m3 + dt * m5
-    add_process_noise(s, p, c, sn, v, dt, qv, qw, qz)
+    add_process_noise(s, p, c, sn, v, dt, qv, qw, qz, qfh, qfz)
 
 
 # --------------------------------------------------------------------------- update
@@ -317,12 +319,12 @@ def propagate(s, o, t0, t1, cur):
     h = cur[H]
     span = t1 - t0
     if span <= h * (1.0 + 1e-9):      # the usual 200 Hz tick: one step
-        predict_block(s, o, span, cur[QV], cur[QW], cur[QZ])
+        predict_block(s, o, span, cur[QV], cur[QW], cur[QZ], cur[QFH], cur[QFZ])
         return
     n = math.ceil(span / h - 1e-9)
     dt = span / n
     for _ in range(n):
-        predict_block(s, o, dt, cur[QV], cur[QW], cur[QZ])
+        predict_block(s, o, dt, cur[QV], cur[QW], cur[QZ], cur[QFH], cur[QFZ])
 
 
 def row_at(meta, i, n):

@@ -22,33 +22,54 @@ Chain parameters (:func:`frame_chain`)
       :mod:`~alight.estimation.chain`) is not needed because the attitude is known.
 
 Measurement covariance (:class:`MeasurementNoiseConfig`, :func:`measurement_R`)
-    ``model = "range"`` (default) scales with range as a PnP pose from four corners
-    does: lateral std ``sigma_px rho / (2 f)`` (the centre is the mean of 4 corners),
-    along the line of sight ``(sqrt(2)/2) sigma_side_px rho^2 / (f s)`` (range from the
-    tag's apparent side ``f s / rho``), plus ``rho sigma_angle`` laterally for
-    attitude/gimbal angle error and a floor, rotated into W. ``f`` [px] is the focal
-    length of the image the detector ran on (times the resize ``scale``), ``s`` [m]
-    the tag's size. A constant 5 cm is 10-50x too loose at the 1-3 m of a landing
-    (the renders give mm-level pose errors there) and too tight at 15 m; the gate and
-    the gain need R of the right size. ``model = "constant"`` uses
-    ``ekf.meas_sigma_m`` per W axis.
+    ``model = "pnp"`` (default): the four-corner pose's first-order covariance
+    (:func:`pnp_covariance_C`): the Jacobian ``J`` (8, 6) of the projected corners with
+    respect to the pose, ``A = (J^T J)^-1``, and ``A J^T Sigma J A`` with ``Sigma`` the
+    corners' noise, independent per corner (``sigma_px``) plus a shift common to all four
+    (``sigma_common_px``). It follows range (lateral ~ rho, along the line of sight ~
+    rho^2 / s), the tag's tilt and its place in the image, and it carries the coupling of
+    tilt and lateral position (a small tilt shifts all four corners like a translation)
+    that the closed form misses (~1.4x laterally at the image centre). It is the
+    covariance of the least-squares pose, which the detectors report (IPPE refined by
+    Levenberg-Marquardt, ``detector.backends.common.pose_T_CF``); tested against 3000
+    noisy solves. ``f`` [px] is the focal length of the image the detector ran on (times
+    the resize ``scale``), ``s`` [m] the tag's size; ``sigma_angle`` adds ``rho *
+    angle`` laterally and a floor every axis, then it is rotated into W.
+
+    ``model = "range"``: the older closed form, lateral std ``sigma_px rho / (2 f)``,
+    along the line of sight ``(sqrt(2)/2) sigma_side_px rho^2 / (f s)``. ``model =
+    "constant"`` uses ``ekf.meas_sigma_m`` per W axis (a constant 5 cm is 10-50x too loose
+    at the 1-3 m of a landing and too tight at 15 m; the gate and the gain need R of the
+    right size).
 
     What the measurement inherits from the quadrotor's own navigation error
     (:class:`OwnStateNoise`, from the navigation sensor's parameters,
-    :mod:`alight.scenes.navigation`): its FAST parts are measurement noise and go into R:
-    the position jitter on every W axis, the white roll/pitch and gimbal angle noise
-    laterally to the line of sight (``rho * tilt``), the white yaw noise perpendicular to
-    the horizontal camera-to-tag offset ``h`` (``|h| * yaw``) and the time-stamp jitter
-    along the quadrotor's velocity (``|v| * jitter``). Its SLOW parts are not: no number of
-    measurements averages them out, and a filter that took them for white noise would
-    read its own scatter as too small (NIS) while trusting a biased estimate (NEES). The
-    position bias is common to the quadrotor and everything it measures (the target is
-    estimated in the navigation frame and the relative position, which landing needs, is
-    free of it); the attitude biases and the uncompensated time-stamp offset shift the
-    measured target by ``rho * tilt_bias``, ``|h| * yaw_bias`` and ``v * offset``:
-    :func:`consider_covariance` gives that covariance (Schmidt's "consider" covariance: the
-    errors the filter cannot observe), which the closed loop adds to P when it scores the
-    filter's consistency (NEES).
+    :mod:`alight.scenes.navigation`), term by term as the closed loop's chain reads it (a
+    stabilised gimbal: the camera's attitude is BP's yaw, from the navigation estimate, and
+    the gimbal's reported angles, from its encoders; the body's roll/pitch estimate does
+    not enter, but for the pivot's millimetres):
+
+    * white errors are measurement noise and go into R: the gimbal encoders' noise
+      laterally to the line of sight (``rho * tilt``), the white yaw noise perpendicular to
+      the horizontal camera-to-tag offset ``h`` (``|h| * yaw``) and the time-stamp jitter
+      along the quadrotor's velocity (``|v| * jitter``);
+    * the position JITTER (a smooth process correlated over ``pos_jitter_tau_s``, ~1 s,
+      i.e. over tens of frames) is not: it moves the navigation frame, and with it every
+      target measured from it, so the filter carries it as motion of its frame
+      (:meth:`OwnStateNoise.frame_q`, ``EKFConfig.q_frame``). Taken as white noise in R
+      (as before), it made R 3-5x too large at the landing's ranges (NIS 0.5-0.75 against
+      3) while the filter averaged away a "noise" that does not average (the heading and
+      speed states then read it as platform motion);
+    * SLOW errors are neither: no number of measurements averages them out, and a filter
+      that took them for white noise would read its own scatter as too small (NIS) while
+      trusting a biased estimate (NEES). The position bias is common to the quadrotor and
+      everything it measures (the target is estimated in the navigation frame and the
+      relative position, which landing needs, is free of it); the yaw bias and the
+      uncompensated time-stamp offset shift the measured target by ``|h| * yaw_bias`` and
+      ``v * offset``: :func:`consider_covariance` gives that covariance (Schmidt's
+      "consider" covariance: the errors the filter cannot observe), which the closed loop
+      adds to P when it scores the filter's consistency (NEES). (A body-fixed camera would
+      add the roll/pitch bias, ``rho * tilt_bias``; the closed loop flies a gimbal.)
 """
 
 from __future__ import annotations
@@ -64,7 +85,7 @@ from ..scenes.quadrotor import R_GC, R_GC_DOWN, CameraMountConfig
 from .chain import GimbalAngles, GimbalMount, tag_position_W
 from .ekf import EKFConfig
 
-__all__ = ["MeasurementNoiseConfig", "OwnStateNoise", "FrameChain", "frame_chain", "measurement_R",
+__all__ = ["MeasurementNoiseConfig", "OwnStateNoise", "FrameChain", "frame_chain", "measurement_R", "pnp_covariance_C",
            "consider_covariance"]
 
 _EDGE_FACTOR = math.sqrt(2.0) / 2.0   # std of the mean edge length per corner std (4 edges, 2 corners each)
@@ -74,15 +95,25 @@ _EDGE_FACTOR = math.sqrt(2.0) / 2.0   # std of the mean edge length per corner s
 class MeasurementNoiseConfig:
     """Covariance of the tag position measurement (module doc, "Measurement covariance")."""
 
-    model: str = param("range", choices=("range", "constant"),
-                       doc="'range': PnP-like std growing with range (lateral ~ rho, along the line of "
-                           "sight ~ rho^2); 'constant': ekf.meas_sigma_m per W axis")
-    sigma_px: float = param(0.35, gt=0.0, le=20.0,
-                            doc="[px] corner noise that moves the tag's centre (lateral std sigma_px rho / 2f), "
-                                "at full resolution. Calibrated on rendered data: shadow-sweep through the "
-                                "default physical camera, invariant+window, the lateral error of the detected "
-                                "tag centre is that of 0.33 px (RMS over 150 detections at 2.4-3.9 m; gray: "
-                                "0.48 px)")
+    model: str = param("pnp", choices=("pnp", "range", "constant"),
+                       doc="'pnp' (default): the four-corner pose's first-order covariance through its "
+                           "Jacobian (pnp_covariance_C: range-, angle- and image-position-dependent, with "
+                           "the tilt/translation coupling); 'range': the older closed form (lateral ~ rho, "
+                           "along the line of sight ~ rho^2; no coupling, ~1.4x too small laterally); "
+                           "'constant': ekf.meas_sigma_m per W axis")
+    sigma_px: float = param(0.15, gt=0.0, le=20.0,
+                            doc="[px] 'pnp': the corners' INDEPENDENT noise per axis; 'range': the corner noise "
+                                "that moves the tag's centre (lateral std sigma_px rho / 2f). At full "
+                                "resolution. 'pnp' calibration: maximum likelihood of (sigma_px, "
+                                "sigma_common_px) over the position errors of 150 detections at 2.4-3.9 m "
+                                "(shadow-sweep through the default physical camera, invariant+window, poses "
+                                "refined by LM): 0.15 / 0.05 px, mean normalised error 3.02 (3 expected); gray "
+                                "on the same images: 0.375 / 0 px (set them when estimating from gray). "
+                                "'range' calibration (IPPE poses): 0.33 px (gray 0.48)")
+    sigma_common_px: float = param(0.05, ge=0.0, le=20.0,
+                                   doc="[px] 'pnp': a shift common to all four corners (per axis), on top of "
+                                       "sigma_px: what a detector's edge bias does (shading, blur, a shadow "
+                                       "edge). Calibrated with sigma_px (its doc)")
     sigma_side_px: float = param(0.15, gt=0.0, le=20.0,
                                  doc="[px] corner noise that changes the tag's apparent size, hence its range "
                                      "(std (sqrt(2)/2) sigma_side_px rho^2 / (f s)). Much less than the corner "
@@ -92,24 +123,27 @@ class MeasurementNoiseConfig:
                                    doc="[deg] angle error beyond the navigation's (OwnStateNoise), lateral std "
                                        "rho * angle, e.g. an uncalibrated camera mount; 0: calibrated (the "
                                        "attitude and gimbal errors come from the navigation preset)")
-    sigma_floor_m: float = param(0.001, ge=0.0, le=10.0,
-                                 doc="[m] std added on every axis: what the first-order four-corner model "
-                                     "misses at close range (1 mm: with the geometric camera's exact 0.3 px "
-                                     "corner noise and perfect navigation, a 5 m/s landing gave NIS 4.1 with 0 "
-                                     "mm, 3.4 with 1 mm, 2.5 with 2 mm against 3 expected; on shadow-sweep's "
-                                     "2.4-3.9 m the measurement errors alone give 2.6 with 0 mm, 1.8 with 1 mm)")
+    sigma_floor_m: float = param(0.0, ge=0.0, le=10.0,
+                                 doc="[m] std added on every axis, for what a model misses. 0 with 'pnp': the "
+                                     "'range' closed form needed 1 mm (with the geometric camera's exact 0.3 px "
+                                     "corner noise and perfect navigation it gave NIS 4.0-6.0 at 0 mm: it lacks "
+                                     "the tilt/translation coupling, ~1.4x laterally); the Jacobian model gives "
+                                     "NIS 2.3-3.1 there at 0 mm")
 
 
 @dataclass(frozen=True)
 class OwnStateNoise:
     """What a tag measurement inherits from the navigation error (stds; module doc).
 
-    Fast parts (measurement noise): ``position_m`` (3,) [m] the position jitter per W axis,
-    ``tilt_rad`` roll/pitch and gimbal noise, ``yaw_rad`` yaw noise, ``time_s`` time-stamp
-    jitter. Slow parts (consider covariance): ``tilt_bias_rad``, ``yaw_bias_rad``,
+    White parts (measurement noise): ``tilt_rad`` the camera's roll/pitch noise (the
+    gimbal's encoders), ``yaw_rad`` yaw noise, ``time_s`` time-stamp jitter. Frame motion
+    (process noise, :meth:`frame_q`): ``position_m`` (3,) [m] the position jitter per W
+    axis, correlated over ``position_tau_s``. Slow parts (consider covariance):
+    ``tilt_bias_rad`` (zero for the gimbal the closed loop flies), ``yaw_bias_rad``,
     ``time_offset_s`` (the uncompensated time-stamp offset, a constant)."""
 
     position_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    position_tau_s: float = 1.0
     tilt_rad: float = 0.0
     yaw_rad: float = 0.0
     time_s: float = 0.0
@@ -119,13 +153,34 @@ class OwnStateNoise:
 
     @staticmethod
     def from_nav(p) -> "OwnStateNoise":
-        """From a :class:`alight.scenes.navigation.NavParams` (roll and pitch: their mean square)."""
+        """From a :class:`alight.scenes.navigation.NavParams`, for a stabilised gimbal: the
+        camera's roll/pitch error is the gimbal encoders' (the body's attitude errors do
+        not reach it), its yaw error the navigation's."""
         rad = math.radians
-        tilt = rad(math.sqrt((p.att_white_sigma_deg[0] ** 2 + p.att_white_sigma_deg[1] ** 2) / 2.0
-                             + p.gimbal_sigma_deg ** 2))
-        tilt_bias = rad(math.sqrt((p.att_bias_sigma_deg[0] ** 2 + p.att_bias_sigma_deg[1] ** 2) / 2.0))
-        return OwnStateNoise(tuple(float(v) for v in p.pos_jitter_sigma_m), tilt, rad(p.att_white_sigma_deg[2]),
-                             p.camera_time_jitter_s, tilt_bias, rad(p.att_bias_sigma_deg[2]), p.camera_time_offset_s)
+        return OwnStateNoise(tuple(float(v) for v in p.pos_jitter_sigma_m), float(p.pos_jitter_tau_s),
+                             rad(p.gimbal_sigma_deg), rad(p.att_white_sigma_deg[2]), p.camera_time_jitter_s, 0.0,
+                             rad(p.att_bias_sigma_deg[2]), p.camera_time_offset_s)
+
+    #: Fraction of the jitter's correlation time over which frame_q matches its motion.
+    FRAME_MATCH = 0.25
+
+    def frame_q(self) -> tuple[float, float]:
+        """``EKFConfig.q_frame`` (horizontal, vertical) [m^2/s] for the position jitter.
+
+        The jitter is a critically damped second-order Gauss-Markov process (std sigma,
+        correlation time tau, ``scenes.navigation``): over an interval ``d`` it moves by a
+        variance ``2 sigma^2 (1 - (1 + x) e^{-x})``, ``x = d / tau``; a random walk of
+        intensity q moves by ``q d``. No q matches both at every interval (the jitter is
+        smooth: ~d^2 at short ones, bounded at long ones), so q matches it over a quarter of
+        tau (``FRAME_MATCH``; 0.21 sigma^2 / tau), about the filter's memory of its
+        measurements. Chosen on the geometric default landing (gnss, seeds 0, 1, 3): matched
+        over one 20 Hz frame (0.05 sigma^2 / tau) the filter stayed over-confident (7-state
+        NEES 8-22, position 3.1-5.1), over tau (sigma^2 / tau) under-confident (NIS 1.9-2.1);
+        at a quarter of tau the NEES, position NEES and NIS were in or at their bands."""
+        x = self.FRAME_MATCH
+        k = 2.0 * (1.0 - (1.0 + x) * math.exp(-x)) / (x * self.position_tau_s)
+        sx, sy, sz = self.position_m
+        return (0.5 * (sx * sx + sy * sy) * k, sz * sz * k)
 
 
 def _angle_cov(p_rel_W: np.ndarray, tilt: float, yaw: float) -> np.ndarray:
@@ -196,29 +251,82 @@ def frame_chain(T_WB: np.ndarray, cam: CameraMountConfig) -> FrameChain:
     return FrameChain(mount, GimbalAngles(roll, pitch), p_WB, yaw, R_WC)
 
 
+_CORNERS_UNIT = np.array([[-0.5, 0.5, 0.0], [0.5, 0.5, 0.0], [0.5, -0.5, 0.0], [-0.5, -0.5, 0.0]])
+
+
+def pnp_covariance_C(p_CF: np.ndarray, R_CF: np.ndarray, f_px: float, tag_size_m: float, sigma_px: float,
+                     sigma_common_px: float) -> np.ndarray:
+    """First-order covariance (3, 3) [m^2] in C of the tag's position from a four-corner pose.
+
+    The pose (rotation ``R_CF`` (3, 3), position ``p_CF`` (3,) [m]) minimises the corners'
+    reprojection error; to first order its error is ``A J^T e`` with ``J`` (8, 6) the
+    Jacobian of the four projected corners (``f X / Z``, ``f Y / Z``) with respect to a
+    rotation increment (left, ``R <- exp(d) R``) and the translation, ``A = (J^T J)^-1``, and
+    ``e`` the corners' pixel error, whose covariance is ``sigma_px^2 I`` (independent)
+    plus ``sigma_common_px^2`` on every pair of corners per axis (a common shift). Hence
+    ``A J^T Sigma J A``, translation block. It depends on range, the tag's tilt and where
+    it sits in the image, and carries the coupling of tilt and lateral position (a tilt
+    shifts all corners a little, like a translation) that a closed form misses.
+    """
+    p = np.asarray(p_CF, dtype=float)
+    R_CF = np.asarray(R_CF, dtype=float)
+    P = _CORNERS_UNIT * tag_size_m @ R_CF.T                  # corners about the origin, in C
+    X = P + p
+    z = X[:, 2]
+    if np.any(z <= 1e-6):
+        raise ValueError(f"pnp_covariance_C: a tag corner is behind the camera (z = {z.min():.3g} m)")
+    J = np.zeros((8, 6))
+    for k in range(4):
+        dpi = (f_px / z[k]) * np.array([[1.0, 0.0, -X[k, 0] / z[k]], [0.0, 1.0, -X[k, 1] / z[k]]])
+        q = P[k]
+        skew = np.array([[0.0, -q[2], q[1]], [q[2], 0.0, -q[0]], [-q[1], q[0], 0.0]])
+        J[2 * k:2 * k + 2, :3] = -dpi @ skew                 # d X / d rotation = -[q]x
+        J[2 * k:2 * k + 2, 3:] = dpi
+    A = np.linalg.pinv(J.T @ J)
+    JA = J @ A                                               # (8, 6)
+    C = sigma_px ** 2 * (JA.T @ JA)
+    if sigma_common_px > 0.0:
+        g = JA.reshape(4, 2, 6).sum(axis=0)                  # a common shift per axis
+        C = C + sigma_common_px ** 2 * (g.T @ g)
+    Ct = C[3:, 3:]
+    return 0.5 * (Ct + Ct.T)
+
+
+def _camera_R(p: np.ndarray, f_px: float, tag_size_m: float, noise: MeasurementNoiseConfig,
+              R_CF: np.ndarray | None) -> np.ndarray:
+    """The camera's part of the measurement covariance (3, 3) [m^2] in C (module doc)."""
+    fl2 = noise.sigma_floor_m ** 2
+    if noise.model == "pnp":
+        R_CF = np.diag([1.0, -1.0, -1.0]) if R_CF is None else R_CF   # default: facing the camera
+        return pnp_covariance_C(p, R_CF, f_px, tag_size_m, noise.sigma_px, noise.sigma_common_px) + fl2 * np.eye(3)
+    rho = float(np.linalg.norm(p))
+    u = p / rho
+    var_lat = (noise.sigma_px * rho / (2.0 * f_px)) ** 2 + fl2
+    var_rng = (_EDGE_FACTOR * noise.sigma_side_px * rho * rho / (f_px * tag_size_m)) ** 2 + fl2
+    return var_lat * np.eye(3) + (var_rng - var_lat) * np.outer(u, u)
+
+
 def measurement_R(p_CF: np.ndarray, R_WC: np.ndarray, f_px: float, tag_size_m: float,
                   noise: MeasurementNoiseConfig, ekf: EKFConfig, own: OwnStateNoise | None = None,
-                  v_W: np.ndarray | None = None) -> np.ndarray:
+                  v_W: np.ndarray | None = None, R_CF: np.ndarray | None = None) -> np.ndarray:
     """Covariance (3, 3) [m^2] in W of a tag position measured at ``p_CF`` (3,) [m] in C.
 
     ``R_WC`` (3, 3): camera rotation in W; ``f_px``: focal length [px] of the image
     the detector ran on; ``tag_size_m``: the detected tag's size; ``own``: the
     navigation error the measurement inherits (None: none) with ``v_W`` (3,) [m/s] the
-    quadrotor's velocity (for the time-stamp jitter). Module doc for the model.
+    quadrotor's velocity (for the time-stamp jitter); ``R_CF`` (3, 3): the tag's detected
+    rotation ('pnp' model; None: facing the camera). Module doc for the model.
     """
     if noise.model == "constant":
         return ekf.R.copy()
     p = np.asarray(p_CF, dtype=float)
-    rho = float(np.linalg.norm(p))
-    u = p / rho
+    R_C = _camera_R(p, f_px, tag_size_m, noise, R_CF)
     ang = math.radians(noise.sigma_angle_deg)
-    fl2 = noise.sigma_floor_m ** 2
-    var_lat = (noise.sigma_px * rho / (2.0 * f_px)) ** 2 + (rho * ang) ** 2 + fl2
-    var_rng = (_EDGE_FACTOR * noise.sigma_side_px * rho * rho / (f_px * tag_size_m)) ** 2 + fl2
-    R_C = var_lat * np.eye(3) + (var_rng - var_lat) * np.outer(u, u)
+    if ang > 0.0:
+        R_C = R_C + _angle_cov(p, ang, 0.0)
     R_W = R_WC @ R_C @ R_WC.T
-    if own is not None:
-        R_W = R_W + np.diag(np.square(own.position_m)) + _angle_cov(R_WC @ p, own.tilt_rad, own.yaw_rad)
+    if own is not None:   # the position jitter is the frame's motion, not R (module doc)
+        R_W = R_W + _angle_cov(R_WC @ p, own.tilt_rad, own.yaw_rad)
         if v_W is not None and own.time_s > 0.0:
             dv = np.asarray(v_W, dtype=float) * own.time_s
             R_W = R_W + np.outer(dv, dv)

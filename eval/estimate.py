@@ -278,7 +278,7 @@ def _measurements(pairs, cam: CameraMountConfig, sizes: dict, f_px: float, cfg: 
             row["status"] = f"invalid: {e}"
             continue
         scale = float(sc.get("scale") or 1.0)
-        R = measurement_R(T_CF[:3, 3], chain.R_WC, f_px * scale, size, cfg.noise, cfg.ekf)
+        R = measurement_R(T_CF[:3, 3], chain.R_WC, f_px * scale, size, cfg.noise, cfg.ekf, R_CF=T_CF[:3, :3])
         lat = cfg.latency_s if cfg.latency_s is not None else float(sc.get("latency_s") or 0.0)
         row["z"] = z
         arrivals.append((rec.t + lat, k, z, R))

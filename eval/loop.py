@@ -381,6 +381,10 @@ class ClosedLoop:
     def __init__(self, cfg: LandConfig, camera: LoopCamera | None = None, keep_video: bool = False,
                  renderer=None, planner: Planner | None = None):
         self.cfg = cfg
+        if cfg.scenario.camera_mount.mount != "gimbal":
+            raise ValueError(f"scenario.camera_mount.mount = {cfg.scenario.camera_mount.mount!r}: the closed loop "
+                             "flies a stabilised gimbal only (its measurement chain reads the gimbal's angles); "
+                             "a body-fixed camera is supported in datasets and `alight estimate`")
         # One stream per consumer; spawn(n)'s first children are spawn(3)'s, so the camera,
         # wind and navigation streams are those of a loop without faults.
         rng_cam, rng_wind, rng_nav, *rng_faults = (np.random.default_rng(s) for s in
@@ -398,7 +402,7 @@ class ClosedLoop:
         # flight software's measurement model uses it (a rendered camera's is calibrated,
         # measurement_noise.sigma_px / sigma_side_px).
         sg = max(cfg.geometric.pixel_sigma, 1e-3)
-        self.noise = (dataclasses.replace(cfg.measurement_noise, sigma_px=sg, sigma_side_px=sg)
+        self.noise = (dataclasses.replace(cfg.measurement_noise, sigma_px=sg, sigma_side_px=sg, sigma_common_px=0.0)
                       if cfg.camera_mode == "geometric" else cfg.measurement_noise)
         design = pad_design(cfg.scenario.tag)
         self.faults = (FaultInjector(fc, cfg.latency_s, design, cfg.camera, rng_fault) if fc.camera_faults
@@ -409,7 +413,10 @@ class ClosedLoop:
         sc = cfg.scenario
         self.tag_z = sc.platform.deck_height + TAG_LIFT
         self.mount = GimbalMount(R_GC=R_GC(sc.camera_mount), p_GC=np.zeros(3), p_BPG=np.asarray(sc.camera_mount.p_BG))
-        self.ekf = TargetEKF(cfg.ekf)
+        # The navigation position jitter moves the frame the target is measured in: the
+        # filter carries it as frame motion (estimation.measurement module doc).
+        qh, qz = self.own_noise.frame_q()
+        self.ekf = TargetEKF(dataclasses.replace(cfg.ekf, q_frame=(cfg.ekf.q_frame[0] + qh, cfg.ekf.q_frame[1] + qz)))
         self.poses = PoseHistory()
         if planner is not None and planner.cfg != cfg.planner:
             raise ValueError("ClosedLoop: the given planner was built for another PlannerConfig")
@@ -556,7 +563,7 @@ class ClosedLoop:
             R_WC = R_WBP @ frames.rot_x(pose.gimbal.roll) @ frames.rot_y(pose.gimbal.pitch) @ self.mount.R_GC
             R_W = measurement_R(d.T_CF[:3, 3], R_WC, self.f_px * frame.detections.scale,
                                 self.tag_sizes[(d.family, d.tag_id)], self.noise, self.cfg.ekf,
-                                self.own_noise, self.own.v_W)
+                                self.own_noise, self.own.v_W, R_CF=d.T_CF[:3, :3])
         return Measurement(stamp, self.t, z_W, R_W)
 
     def estimate(self, t: float, arrived: list[tuple[InFlight, Measurement | None]]) -> None:
@@ -714,8 +721,13 @@ class ClosedLoop:
             return math.nan, math.nan
         ps, own = self.ps, self.own
         ref = np.array([ps.x, ps.y, self.tag_z]) + (own.p_W - self.q.p_W)
-        dx = np.array([*(np.asarray(est.p_W) - ref), frames.wrap_angle(est.theta - ps.theta), est.v - ps.v,
-                       est.omega - ps.omega, est.v_z])
+        # the platform's velocity in the navigation frame: its own plus the frame's drift
+        v_nav = np.array([ps.v * math.cos(ps.theta), ps.v * math.sin(ps.theta), 0.0]) + self.nav.pos_bias_rate
+        th_ref, v_ref = math.atan2(v_nav[1], v_nav[0]), math.hypot(v_nav[0], v_nav[1])
+        if ps.v < 0.0:   # the filter's (theta, v) sign convention: keep the platform's heading
+            th_ref, v_ref = frames.wrap_angle(th_ref + math.pi), -v_ref
+        dx = np.array([*(np.asarray(est.p_W) - ref), frames.wrap_angle(est.theta - th_ref), est.v - v_ref,
+                       est.omega - ps.omega, est.v_z - v_nav[2]])
         Pc = np.array(P, dtype=float)
         Pc[:3, :3] += consider_covariance(np.asarray(est.p_W) - own.p_W, own.v_W, self.own_noise)
         return normalised_squared(dx, Pc), normalised_squared(dx[:3], Pc[:3, :3])

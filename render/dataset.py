@@ -202,9 +202,13 @@ def load_config(preset: str | None = None, config_file: str | None = None) -> Da
     return cfg
 
 
+_NOT_DATASETS = ("land-", "campaign-", "estimate-")
+
+
 def list_presets() -> list[str]:
-    # land-*.toml are closed-loop scenarios (`alight land --scenario`), not datasets.
-    return sorted(p.stem for p in PRESET_DIR.glob("*.toml") if not p.stem.startswith("land-"))
+    # land-*, campaign-* and estimate-*.toml are closed-loop scenarios, campaigns and
+    # `alight estimate` configs, not datasets.
+    return sorted(p.stem for p in PRESET_DIR.glob("*.toml") if not p.stem.startswith(_NOT_DATASETS))
 
 
 def mitsuba_seed(run_seed: int, frame: int) -> int:

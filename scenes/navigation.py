@@ -254,6 +254,11 @@ class NavigationSensor:
         """The slowly drifting part of the position error now (3,) [m] (truth, for scoring)."""
         return self._bias.value
 
+    @property
+    def pos_bias_rate(self) -> np.ndarray:
+        """Its rate (3,) [m/s]: the navigation frame's drift velocity (truth, for scoring)."""
+        return self._bias.rate
+
     def measure(self, q: QuadState, gimbal_roll: float, gimbal_pitch: float) -> NavState:
         """The estimate of the true state ``q`` (and the gimbal's true residual angles [rad])."""
         nav = self._measure(q, gimbal_roll, gimbal_pitch)

@@ -145,7 +145,8 @@ def pose_T_CF(corners_px: np.ndarray, size: float, K: np.ndarray) -> np.ndarray 
     """Pose (4, 4) of the tag frame F in the camera frame from its 4 corners.
 
     ``corners_px`` (4, 2) [px] in :func:`alight.scenes.tags.tag_corners_F` order,
-    which is exactly the point order ``cv2.SOLVEPNP_IPPE_SQUARE`` requires;
+    which is exactly the point order ``cv2.SOLVEPNP_IPPE_SQUARE`` requires (then refined
+    by Levenberg-Marquardt to the least-squares pose);
     ``size`` [m]; ``K`` (3, 3). None when OpenCV fails or the tag lands behind the
     camera.
     """
@@ -158,6 +159,17 @@ def pose_T_CF(corners_px: np.ndarray, size: float, K: np.ndarray) -> np.ndarray 
     except cv2.error:
         return None
     if not ok or not (np.isfinite(rvec).all() and np.isfinite(tvec).all()) or tvec[2, 0] <= 0:
+        return None
+    # IPPE is a closed form through the homography, ~20-25% noisier than the pose that
+    # minimises the reprojection error (measured: 3000 noisy solves, tests/estimation/
+    # test_measurement.py); a few Levenberg-Marquardt steps from it reach that pose, whose
+    # first-order covariance estimation.measurement.pnp_covariance_C gives.
+    try:
+        rvec, tvec = cv2.solvePnPRefineLM(obj, np.asarray(corners_px, np.float64).reshape(4, 1, 2), K, None,
+                                          rvec, tvec)
+    except cv2.error:
+        return None
+    if not (np.isfinite(rvec).all() and np.isfinite(tvec).all()) or tvec[2, 0] <= 0:
         return None
     R, _ = cv2.Rodrigues(rvec)
     T = np.eye(4)

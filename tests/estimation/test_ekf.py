@@ -517,3 +517,34 @@ def test_config_validation_and_docs():
     cfg = from_dict(EKFConfig, {"q_v": 0.5, "rate_hz": 100})
     assert cfg.q == (0.5, 0.02, 1e-4) and cfg.rate_hz == 100.0 and cfg.lost_timeout_s == 1.0
     assert all(f.metadata["doc"] for f in EKFConfig.__dataclass_fields__.values())
+
+
+def test_frame_motion_noise_is_a_position_random_walk(rng):
+    """q_frame adds q_h dt, q_h dt, q_z dt to the position diagonal and nothing else; the
+    filter carries it in both backends alike, and a stationary target's position variance
+    grows by exactly that between updates."""
+    x = np.array([1.0, 2.0, 0.5, 0.7, 3.0, 0.1, 0.0])
+    dt, qf = 0.05, (2e-4, 5e-4)
+    dQ = process_noise_Q(x, dt, Q_DEF, qf) - process_noise_Q(x, dt, Q_DEF)
+    np.testing.assert_allclose(dQ, np.diag([2e-4 * dt, 2e-4 * dt, 5e-4 * dt, 0, 0, 0, 0]), atol=1e-15)
+    cfgs = [EKFConfig(q_v=0.0, q_omega=0.0, q_vz=0.0, q_frame=qf, backend=b) for b in ("python", "numba")]
+    fs = [TargetEKF(c) for c in cfgs]
+    R = np.diag([1e-4, 1e-4, 1e-4])
+    for k in range(6):
+        z = np.array([0.0, 0.0, 0.5]) + rng.normal(0.0, 0.01, 3)
+        for f in fs:
+            f.update(0.1 * k, z, R)
+    P0 = fs[0].estimate().P
+    for f in fs:
+        f.predict_to(1.5)
+    a, b = fs[0].estimate(), fs[1].estimate()
+    np.testing.assert_allclose(a.P, b.P, rtol=1e-10, atol=1e-15)
+    assert np.all(np.diag(a.P)[:3] > np.diag(P0)[:3])
+    # nothing feeds back from the positions, so over 20 steps the position block differs by q T exactly
+    P = np.diag([1e-4, 1e-4, 1e-4, 1e-3, 1e-2, 1e-3, 1e-4])
+    xa = xb = x
+    Pa = Pb = P
+    for _ in range(20):
+        xa, Pa = ekf_predict(xa, Pa, dt, Q_DEF, qf)
+        xb, Pb = ekf_predict(xb, Pb, dt, Q_DEF)
+    np.testing.assert_allclose(Pa - Pb, np.diag([2e-4, 2e-4, 5e-4, 0, 0, 0, 0]) * 20 * dt, atol=1e-15)

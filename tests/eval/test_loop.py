@@ -355,3 +355,27 @@ def test_search_progress_cruises_then_brakes_to_stop_at_the_fence():
     assert _search_progress(v, 9.0, 1000.0, horizon=10.0)[1] == pytest.approx(A * 1.0)
     assert _search_progress(v, 2.0, 1000.0, horizon=2.0)[1] == pytest.approx(0.0, abs=1e-9)   # starts slower
     assert _search_progress(v, 0.0, 1000.0, horizon=2.0)[1] == pytest.approx(A * 2.0)
+
+
+def test_a_body_fixed_camera_is_refused_by_the_loop_with_the_field_named():
+    cfg = from_dict(LandConfig, {"camera_mode": "geometric", "scenario": {"camera_mount": {"mount": "body"}}})
+    with pytest.raises(ValueError, match=r"scenario\.camera_mount\.mount"):
+        ClosedLoop(cfg)
+
+
+def test_the_gnss_loop_filter_carries_the_navigation_jitter_as_frame_motion():
+    """The default geometric landing with gnss: the EKF's q_frame is the navigation preset's
+    (frame_q), the jitter is not in R, and the filter is consistent: 3-D position NEES
+    inside its chi-square 95% band and NIS well above the 0.5-0.75 of the jitter-in-R model."""
+    from alight.estimation.measurement import OwnStateNoise
+    from alight.eval.land import _consistency_metrics as consistency_metrics
+    from alight.scenes.navigation import NAV_PRESETS
+
+    cfg = dataclasses.replace(load_scenario("default"), camera_mode="geometric")
+    loop = ClosedLoop(cfg)
+    assert loop.ekf.config.q_frame == pytest.approx(OwnStateNoise.from_nav(NAV_PRESETS["gnss"]).frame_q())
+    res = loop.run()
+    assert res.status == "touchdown"
+    m = consistency_metrics(res)
+    lo, hi = m["nees_pos_band_95"]
+    assert lo <= m["nees_pos_mean"] <= hi and m["nis_mean"] > 1.5
