@@ -42,6 +42,14 @@ Measurement covariance (:class:`MeasurementNoiseConfig`, :func:`measurement_R`)
     at the 1-3 m of a landing and too tight at 15 m; the gate and the gain need R of the
     right size).
 
+    The detector's SYSTEMATIC error (``bias_range_frac``, ``bias_lateral_px``,
+    :func:`detector_bias_covariance`) is not in R: every sequence of the calibration reads
+    the range ~0.1% long and the image position ~0.05 px off, the same way (a concave
+    encoding of a blurred edge, the invariant's log or sRGB's gamma, moves its steepest
+    point into the dark square); no number of frames averages that out, so like the
+    navigation's slow errors it is a consider covariance added to P when the filter is
+    scored (``alight estimate`` and the closed loop).
+
     What the measurement inherits from the quadrotor's own navigation error
     (:class:`OwnStateNoise`, from the navigation sensor's parameters,
     :mod:`alight.scenes.navigation`), term by term as the closed loop's chain reads it (a
@@ -86,7 +94,7 @@ from .chain import GimbalAngles, GimbalMount, tag_position_W
 from .ekf import EKFConfig
 
 __all__ = ["MeasurementNoiseConfig", "OwnStateNoise", "FrameChain", "frame_chain", "measurement_R", "pnp_covariance_C",
-           "consider_covariance"]
+           "consider_covariance", "detector_bias_covariance"]
 
 _EDGE_FACTOR = math.sqrt(2.0) / 2.0   # std of the mean edge length per corner std (4 edges, 2 corners each)
 
@@ -101,19 +109,32 @@ class MeasurementNoiseConfig:
                            "the tilt/translation coupling); 'range': the older closed form (lateral ~ rho, "
                            "along the line of sight ~ rho^2; no coupling, ~1.4x too small laterally); "
                            "'constant': ekf.meas_sigma_m per W axis")
-    sigma_px: float = param(0.15, gt=0.0, le=20.0,
+    sigma_px: float = param(0.125, gt=0.0, le=20.0,
                             doc="[px] 'pnp': the corners' INDEPENDENT noise per axis; 'range': the corner noise "
                                 "that moves the tag's centre (lateral std sigma_px rho / 2f). At full "
                                 "resolution. 'pnp' calibration: maximum likelihood of (sigma_px, "
-                                "sigma_common_px) over the position errors of 150 detections at 2.4-3.9 m "
-                                "(shadow-sweep through the default physical camera, invariant+window, poses "
-                                "refined by LM): 0.15 / 0.05 px, mean normalised error 3.02 (3 expected); gray "
-                                "on the same images: 0.375 / 0 px (set them when estimating from gray). "
-                                "'range' calibration (IPPE poses): 0.33 px (gray 0.48)")
+                                "sigma_common_px) over the position errors, less each sequence's mean (the "
+                                "bias_* terms), of 150 detections at 2.4-3.9 m (shadow-sweep through the "
+                                "default physical camera, invariant+window, poses refined by LM): 0.125 / "
+                                "0.05 px, mean normalised error 2.89 (3 expected); gray on the same images: "
+                                "0.35 / 0 px (set them when estimating from gray). 'range' calibration (IPPE "
+                                "poses): 0.33 px (gray 0.48)")
     sigma_common_px: float = param(0.05, ge=0.0, le=20.0,
                                    doc="[px] 'pnp': a shift common to all four corners (per axis), on top of "
-                                       "sigma_px: what a detector's edge bias does (shading, blur, a shadow "
-                                       "edge). Calibrated with sigma_px (its doc)")
+                                       "sigma_px, new every frame: what a detector's edge localisation does "
+                                       "(shading, blur, a shadow edge). Calibrated with sigma_px (its doc)")
+    bias_range_frac: float = param(0.0011, ge=0.0, le=0.5,
+                                   doc="std of the detector's SYSTEMATIC range error, as a fraction of the range: "
+                                       "not measurement noise (it does not average out), a consider covariance "
+                                       "(module doc). Measured: every shadow-sweep sequence reads the range "
+                                       "0.10-0.11% long through invariant+window (the dark square looks smaller: "
+                                       "a concave encoding, the log or sRGB, moves a blurred edge's steepest point "
+                                       "into the dark side; gray on the b/w print 0.36-0.46%)")
+    bias_lateral_px: float = param(0.05, ge=0.0, le=20.0,
+                                   doc="[px] std of the detector's systematic lateral (image-plane) offset per "
+                                       "axis, a consider covariance like bias_range_frac. Measured: -0.03 to "
+                                       "-0.06 px in u and v in every shadow-sweep sequence (invariant+window; "
+                                       "gray 0.01-0.05)")
     sigma_side_px: float = param(0.15, gt=0.0, le=20.0,
                                  doc="[px] corner noise that changes the tag's apparent size, hence its range "
                                      "(std (sqrt(2)/2) sigma_side_px rho^2 / (f s)). Much less than the corner "
@@ -290,6 +311,21 @@ def pnp_covariance_C(p_CF: np.ndarray, R_CF: np.ndarray, f_px: float, tag_size_m
         C = C + sigma_common_px ** 2 * (g.T @ g)
     Ct = C[3:, 3:]
     return 0.5 * (Ct + Ct.T)
+
+
+def detector_bias_covariance(p_rel_W: np.ndarray, f_px: float, noise: MeasurementNoiseConfig) -> np.ndarray:
+    """Covariance (3, 3) [m^2] of the detector's SYSTEMATIC error in a tag measured at
+    ``p_rel_W`` (3,) [m] from the camera (any frame: it is isotropic about the line of
+    sight): ``bias_range_frac * rho`` along the line of sight, ``bias_lateral_px * rho /
+    f_px`` across it. A consider covariance: the filter cannot tell it from the tag's
+    position, so it is added to P when the filter is scored (module doc), not to R."""
+    p = np.asarray(p_rel_W, dtype=float)
+    rho = float(np.linalg.norm(p))
+    if rho == 0.0:
+        return np.zeros((3, 3))
+    u = p / rho
+    lat2 = (noise.bias_lateral_px * rho / f_px) ** 2
+    return lat2 * np.eye(3) + ((noise.bias_range_frac * rho) ** 2 - lat2) * np.outer(u, u)
 
 
 def _camera_R(p: np.ndarray, f_px: float, tag_size_m: float, noise: MeasurementNoiseConfig,

@@ -70,7 +70,7 @@ from ..config import InputError, configclass, param
 from ..detector.pipeline import parse_variant
 from ..estimation.consistency import chi2_mean_band, normalised_squared
 from ..estimation.ekf import EKFConfig, TargetEKF
-from ..estimation.measurement import MeasurementNoiseConfig, frame_chain, measurement_R
+from ..estimation.measurement import MeasurementNoiseConfig, detector_bias_covariance, frame_chain, measurement_R
 from ..frames import wrap_angle
 from ..render.dataset import DatasetConfig, expand
 from ..render.manifest import delivered_of, read_dataset_meta, read_frames
@@ -261,7 +261,8 @@ def _measurements(pairs, cam: CameraMountConfig, sizes: dict, f_px: float, cfg: 
     rows, arrivals = [], []
     for k, (rec, sc) in enumerate(pairs):
         row = {"sequence": rec.sequence, "frame": rec.frame, "t": rec.t, "truth": _truth(rec), "est": None,
-               "filtered": None, "status": "no detection", "z": None}
+               "filtered": None, "status": "no detection", "z": None,
+               "cam_W": np.asarray(rec.T_WC, dtype=float)[:3, 3], "f_px": f_px}
         rows.append(row)
         det = _chosen(sc)
         if det is None:
@@ -375,7 +376,10 @@ def _errors(row, cfg: EstimateConfig) -> None:
         row["err_v"] = e.v_W - vt
         row["err_speed"] = abs(e.v) - abs(tr["v"])
         row["err_heading"] = d[3] if abs(tr["v"]) >= cfg.heading_min_speed_mps else None
-        nees, nees_pos = normalised_squared(d, e.P), normalised_squared(d[:3], e.P[:3, :3])
+        P = np.array(e.P, dtype=float)   # plus the detector's systematic error, which no update reveals
+        P[:3, :3] += detector_bias_covariance(e.p_W - row["cam_W"], row["f_px"], cfg.noise)
+        nees, nees_pos = normalised_squared(d, P), normalised_squared(d[:3], P[:3, :3])
+        row["nees_states"] = d * d / np.diag(P)
         row["nees"] = nees if math.isfinite(nees) else None
         row["nees_pos"] = nees_pos if math.isfinite(nees_pos) else None
     f = row["filtered"]
@@ -392,6 +396,19 @@ def _rms(values) -> float | None:
 def _rms_norm(vectors, dims=slice(None)) -> float | None:
     v = [np.asarray(x)[dims] for x in vectors if x is not None]
     return float(math.sqrt(np.mean([float(np.sum(np.square(x))) for x in v]))) if v else None
+
+
+_STATES = ("x", "y", "z", "theta", "v", "omega", "v_z")
+
+
+def _per_state(values) -> dict | None:
+    """Each state's mean squared error over its variance (1 for a consistent state): which
+    state a 7-state NEES off its band comes from."""
+    a = [v for v in values if v is not None and np.all(np.isfinite(v))]
+    if not a:
+        return None
+    m = np.mean(a, axis=0)
+    return {k: float(x) for k, x in zip(_STATES, m)}
 
 
 def _metrics(rows: list[dict], resets: int, t0: float | None = None) -> dict:
@@ -425,6 +442,7 @@ def _metrics(rows: list[dict], resets: int, t0: float | None = None) -> dict:
         "nees_frames": len(nees),
         "nees_pos_mean": float(np.mean(nees_pos)) if nees_pos else None,
         "nees_pos_band_95": chi2_mean_band(3, len(nees_pos)),
+        "nees_per_state": _per_state([r.get("nees_states") for r in est]),
         "nis_mean": float(np.mean(nis)) if nis else None,
         "nis_band_95": chi2_mean_band(3, len(nis)),
         "nis_updates": len(nis),
@@ -654,6 +672,8 @@ def _summary_text(m: dict, files: list[Path]) -> str:
         f"consistency: NEES {f(o['nees_mean'], '.2f')} (7-D state; 95% band {_band(o['nees_band_95'])}), position "
         f"NEES {f(o['nees_pos_mean'], '.2f')} ({_band(o['nees_pos_band_95'])}), NIS {f(o['nis_mean'], '.2f')} "
         f"({_band(o['nis_band_95'])}; samples of short, correlated sequences: rough)",
+        "per state (1 when consistent): " + (", ".join(f"{k} {v:.2f}" for k, v in o["nees_per_state"].items())
+                                             if o.get("nees_per_state") else "n/a"),
         f"time to lock {f(o['time_to_lock_s_mean'], '.2f', ' s')} "
         f"mean / {f(o['time_to_lock_s_max'], '.2f', ' s')} max, {o['resets']} lost-target resets, "
         f"{o['gated']} gated of {o['frames_with_detection']} measurements",

@@ -67,7 +67,8 @@ from ..estimation.chain import GimbalAngles, GimbalMount, tag_position_W
 from ..estimation.consistency import normalised_squared
 from ..estimation.ekf import EKFConfig, TargetEKF
 from ..estimation.history import PoseHistory
-from ..estimation.measurement import MeasurementNoiseConfig, OwnStateNoise, consider_covariance, measurement_R
+from ..estimation.measurement import (MeasurementNoiseConfig, OwnStateNoise, consider_covariance,
+                                      detector_bias_covariance, measurement_R)
 from ..render.camera import CameraConfig, intrinsics
 from ..render.scene import RenderConfig
 from ..runtime import is_interrupt
@@ -402,7 +403,8 @@ class ClosedLoop:
         # flight software's measurement model uses it (a rendered camera's is calibrated,
         # measurement_noise.sigma_px / sigma_side_px).
         sg = max(cfg.geometric.pixel_sigma, 1e-3)
-        self.noise = (dataclasses.replace(cfg.measurement_noise, sigma_px=sg, sigma_side_px=sg, sigma_common_px=0.0)
+        self.noise = (dataclasses.replace(cfg.measurement_noise, sigma_px=sg, sigma_side_px=sg, sigma_common_px=0.0,
+                                          bias_range_frac=0.0, bias_lateral_px=0.0)
                       if cfg.camera_mode == "geometric" else cfg.measurement_noise)
         design = pad_design(cfg.scenario.tag)
         self.faults = (FaultInjector(fc, cfg.latency_s, design, cfg.camera, rng_fault) if fc.camera_faults
@@ -713,7 +715,8 @@ class ClosedLoop:
         by the quadrotor's own position error now (the target is measured from the estimated
         own position, so the quadrotor-to-target relative position is what the estimate
         carries; the world-frame error, bias included, is in the est_* columns), with the
-        slow navigation errors no measurement reveals (attitude biases, time-stamp offset)
+        slow navigation errors no measurement reveals (yaw bias, time-stamp offset) and the
+        detector's systematic error
         added to P as a consider covariance (estimation.measurement). NaN without an EKF
         estimate."""
         P = getattr(est, "P", None)
@@ -729,7 +732,9 @@ class ClosedLoop:
         dx = np.array([*(np.asarray(est.p_W) - ref), frames.wrap_angle(est.theta - th_ref), est.v - v_ref,
                        est.omega - ps.omega, est.v_z - v_nav[2]])
         Pc = np.array(P, dtype=float)
-        Pc[:3, :3] += consider_covariance(np.asarray(est.p_W) - own.p_W, own.v_W, self.own_noise)
+        p_rel = np.asarray(est.p_W) - own.p_W
+        Pc[:3, :3] += consider_covariance(p_rel, own.v_W, self.own_noise) + detector_bias_covariance(
+            p_rel, self.f_px, self.noise)
         return normalised_squared(dx, Pc), normalised_squared(dx[:3], Pc[:3, :3])
 
     def step_plant(self) -> None:

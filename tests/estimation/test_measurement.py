@@ -132,3 +132,19 @@ def test_pnp_covariance_against_monte_carlo_pnp(rng):
     # and the coupling the closed form misses: at the centre, fronto-parallel, lateral > sigma rho / 2f
     C0 = pnp_covariance_C(np.array([0.0, 0.0, 2.0]), np.diag([1.0, -1.0, -1.0]), f, s, si, 0.0)
     assert math.sqrt(C0[0, 0]) > 1.3 * si * 2.0 / (2.0 * f)
+
+
+def test_detector_bias_covariance_along_and_across_the_line_of_sight():
+    """The systematic detector error: bias_range_frac * rho along the line of sight,
+    bias_lateral_px * rho / f across it, in any frame (isotropic about the ray)."""
+    from alight.estimation.measurement import detector_bias_covariance
+
+    noise = MeasurementNoiseConfig(bias_range_frac=0.002, bias_lateral_px=0.1)
+    p = np.array([1.0, -2.0, -2.0])                  # rho = 3
+    C = detector_bias_covariance(p, 500.0, noise)
+    u = p / 3.0
+    e = np.array([2.0, 1.0, 0.0]) / math.sqrt(5.0)   # across the ray
+    assert u @ C @ u == pytest.approx((0.002 * 3.0) ** 2, rel=1e-12)
+    assert e @ C @ e == pytest.approx((0.1 * 3.0 / 500.0) ** 2, rel=1e-12)
+    assert abs(u @ C @ e) < 1e-18
+    np.testing.assert_array_equal(detector_bias_covariance(np.zeros(3), 500.0, noise), np.zeros((3, 3)))
