@@ -363,6 +363,11 @@ def cmd_doctor(args) -> int:
         print(f"mitsuba {mi.__version__}, drjit {dr.__version__}; variants in this build: {', '.join(mi.variants())}")
     except Exception as e:  # doctor reports, it does not fail
         print(f"Mitsuba could not be loaded: {e}")
+    from .render.backend import gpu_status
+    from .render.denoise import status as denoise_status
+
+    print(f"GPU: {gpu_status()}")
+    print(f"denoiser (render.denoise = 'oidn'): {denoise_status()}")
     print(f"CPU cores: {os.cpu_count()}")
     return 0
 

@@ -55,6 +55,15 @@ def _cuda_present() -> bool:
         return False
 
 
+def gpu_status() -> str:
+    """One line: whether a GPU renderer is available here, and why (for ``alight doctor``)."""
+    try:
+        ctypes.CDLL("libcuda.so.1")
+    except OSError as e:
+        return f"none: no NVIDIA driver (libcuda.so.1 not loadable: {e}); rendering on the CPU (llvm_* / scalar_*)"
+    return "NVIDIA driver present (libcuda.so.1): 'auto' renders with the cuda_ad_* variants"
+
+
 _choice: VariantChoice | None = None  # the variant of this process, chosen once
 
 

@@ -78,6 +78,11 @@ class RenderConfig:
     max_depth: int = param(3, ge=2, le=64, doc="path length: 2 = direct light only, 3 = one indirect bounce")
     shadow_grid: int = param(24, ge=2, le=256, doc="tag shadow fraction: occlusion rays from a grid of this many points per side")
     shadow_disk_rings: int = param(2, ge=0, le=8, doc="sun disk sampled by the centre plus this many rings of 6 directions")
+    denoise: str = param("none", choices=("none", "oidn"),
+                         doc="denoise the render before the sensor (render/denoise.py): 'oidn' = Intel Open "
+                             "Image Denoise with Mitsuba's albedo and normal AOVs; 'none' = the raw Monte Carlo "
+                             "image")
+    denoise_quality: str = param("high", choices=("high", "balanced", "fast"), doc="OIDN's quality preset")
 
     def __post_init__(self):
         import re
@@ -195,7 +200,7 @@ class SceneRenderer:
         W, H = self.lens.render_size if distorts else (self.camera.width_px, self.camera.height_px)
         scene = {
             "type": "scene",
-            "integrator": {"type": "path", "max_depth": self.render_cfg.max_depth},
+            "integrator": self._integrator(),
             "sensor": {
                 "type": "perspective",
                 "fov": self.lens.render_fov_deg() if distorts else self.camera.fov_deg,
@@ -215,7 +220,10 @@ class SceneRenderer:
         if "quad" in self._rest:
             scene["quad"] = self._mesh("quad", self._rest["quad"], self._surface("neutral3.5"))
         for i, c in enumerate(sc.casters):
-            scene[f"caster{i}"] = self._mesh(f"caster{i}", caster_mesh(c), self._surface(c.reflectance))
+            bsdf = self._surface(c.reflectance)
+            if c.kind == "tree" and c.crown == "leaves":   # leaves are seen from both sides
+                bsdf = {"type": "twosided", "bsdf": bsdf}
+            scene[f"caster{i}"] = self._mesh(f"caster{i}", caster_mesh(c), bsdf)
         scene.update(self._emitters())
         self.scene = mi.load_dict(scene)
         self.params = mi.traverse(self.scene)
@@ -233,6 +241,14 @@ class SceneRenderer:
             self._sun_key = next(k for k in ("sun.irradiance.d65.values", "sun.irradiance.value") if k in self.params.keys())
             v = self.params[self._sun_key]
             self._sun_value0 = type(v)(v)
+
+    def _integrator(self) -> dict:
+        """The path integrator; with a denoiser, inside an ``aov`` integrator that adds the
+        albedo and shading-normal guides as the image's last six channels."""
+        path = {"type": "path", "max_depth": self.render_cfg.max_depth}
+        if self.render_cfg.denoise == "none":
+            return path
+        return {"type": "aov", "aovs": "albedo:albedo,nn:sh_normal", "integrator": path}
 
     def _emitters(self) -> dict:
         """The emitter dicts of this scenario (plain data), built once: the scene and the
@@ -362,9 +378,10 @@ class SceneRenderer:
     def _scalar(self) -> bool:
         return self.variant_choice.variant.startswith("scalar")
 
-    def _render_pinhole(self, t: float, seed: int, spp: int | None) -> np.ndarray:
+    def _render_pinhole(self, t: float, seed: int, spp: int | None) -> tuple[np.ndarray, np.ndarray | None]:
         """The pinhole image (Hr, Wr, 3) float32 at the current pose, with the sun dimmed
-        by the cloud at time ``t`` [s]."""
+        by the cloud at time ``t`` [s], and the denoiser's guides (Hr, Wr, 6: albedo,
+        normal; None without a denoiser)."""
         mi, p = self.mi, self.params
         spp = spp or self.render_cfg.spp
         sun = self.scenario.sun
@@ -372,40 +389,56 @@ class SceneRenderer:
         if self._split_sun:
             p["sun.sun_scale"], p["sun.sky_scale"] = sun.sun_scale, 0.0
             p.update()
-            a = np.array(mi.render(self.scene, seed=int(seed) & 0xFFFFFFFF, spp=spp), dtype=np.float32)[..., :3]
+            a = np.array(mi.render(self.scene, seed=int(seed) & 0xFFFFFFFF, spp=spp), dtype=np.float32)
             p["sun.sun_scale"], p["sun.sky_scale"] = 0.0, sun.sky_scale
             p.update()
             b = np.array(mi.render(self.scene, seed=(int(seed) ^ _SKY_PASS_SEED) & 0xFFFFFFFF, spp=spp),
-                         dtype=np.float32)[..., :3]
-            return (np.float32(f) * a + b).astype(np.float32)
+                         dtype=np.float32)
+            return (np.float32(f) * a[..., :3] + b[..., :3]).astype(np.float32), self._guides(a)
         if self._sun_key is not None and f != self._sun_factor:
             p[self._sun_key] = self._sun_value0 * f
             p.update()
             self._sun_factor = f
-        img = mi.render(self.scene, seed=int(seed) & 0xFFFFFFFF, spp=spp)
-        return np.array(img, dtype=np.float32)[..., :3]
+        img = np.array(mi.render(self.scene, seed=int(seed) & 0xFFFFFFFF, spp=spp), dtype=np.float32)
+        return img[..., :3], self._guides(img)
+
+    def _guides(self, img: np.ndarray) -> np.ndarray | None:
+        return None if self.render_cfg.denoise == "none" else img[..., -6:]
+
+    def _finish(self, color: np.ndarray, guides: np.ndarray | None) -> np.ndarray:
+        """Denoise (if configured), then the lens."""
+        if guides is not None:
+            from .denoise import denoise
+
+            color = denoise(color, guides[..., :3], guides[..., 3:], self.render_cfg.denoise_quality)
+        return self._lens(color)
 
     def _lens(self, img: np.ndarray) -> np.ndarray:
         return img if self.lens is None else self.lens.apply(img)
 
     def render(self, st: WorldState, seed: int, spp: int | None = None) -> np.ndarray:
         """Linear radiance (H, W, 3) float32 of the frame ``st`` with Mitsuba ``seed``, as
-        it reaches the sensor (after the lens, if the camera has one). RGB camera:
-        linear RGB; spectral camera: the channels R, G, B of its sensitivities."""
+        it reaches the sensor (denoised if ``render.denoise`` says so, then after the lens,
+        if the camera has one). RGB camera: linear RGB; spectral camera: the channels R, G,
+        B of its sensitivities."""
         self.set_state(st)
-        return self._lens(self._render_pinhole(st.t, seed, spp))
+        return self._finish(*self._render_pinhole(st.t, seed, spp))
 
     def render_exposure(self, st: WorldState, sub_states, seed: int, spp: int | None = None) -> np.ndarray:
         """Motion blur: the mean of the renders at ``sub_states`` (poses spread over the
         exposure), each with its own seed derived from ``seed``; the scene is left at ``st``
-        (the frame's mid-exposure pose, for the ground truth). Costs len(sub_states) renders."""
-        acc = None
+        (the frame's mid-exposure pose, for the ground truth). Costs len(sub_states) renders
+        (and one denoise of their mean, with the mean of their guides)."""
+        acc = gacc = None
         for j, sub in enumerate(sub_states):
             self.set_state(sub)
-            img = self._render_pinhole(sub.t, (int(seed) + j * _SUBFRAME_SEED) & 0xFFFFFFFF, spp)
+            img, g = self._render_pinhole(sub.t, (int(seed) + j * _SUBFRAME_SEED) & 0xFFFFFFFF, spp)
             acc = img.astype(np.float64) if acc is None else acc + img
+            if g is not None:
+                gacc = g.astype(np.float64) if gacc is None else gacc + g
         self.set_state(st)
-        return self._lens((acc / len(sub_states)).astype(np.float32))
+        n = len(sub_states)
+        return self._finish((acc / n).astype(np.float32), None if gacc is None else (gacc / n).astype(np.float32))
 
     # ------------------------------------------------------------ exposure
     def metering_exposure(self) -> float:

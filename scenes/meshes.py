@@ -1,4 +1,4 @@
-"""Triangle meshes as plain numpy data (no Mitsuba): boxes, prisms, spheres, quads.
+"""Triangle meshes as plain numpy data (no Mitsuba): boxes, prisms, spheres, quads, leaf clouds.
 
 Faces are counter-clockwise seen from outside (outward normals). Vertices of a box are
 not shared between faces, so flat shading comes out right without vertex normals.
@@ -110,3 +110,26 @@ def quad(half_x: float, half_y: float, z: float = 0.0) -> TriMesh:
     v = np.array([[-half_x, -half_y, z], [half_x, -half_y, z], [half_x, half_y, z], [-half_x, half_y, z]])
     uv = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
     return TriMesh(v, np.array([[0, 1, 2], [0, 2, 3]], dtype=np.int64), uv)
+
+
+def leaf_cloud(radius: float, n: int, size: float, rng: np.random.Generator, center=(0.0, 0.0, 0.0)) -> TriMesh:
+    """``n`` square leaves of edge ``size`` [m], their centres uniform in a ball of
+    ``radius`` [m] about ``center``, each facing a uniformly random direction and turned
+    by a random angle about it (two triangles a leaf; render them two-sided)."""
+    c = np.asarray(center, dtype=float)
+    u = rng.standard_normal((n, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    pos = c + u * radius * rng.random((n, 1)) ** (1.0 / 3.0)
+    nrm = rng.standard_normal((n, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    helper = np.where(np.abs(nrm[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    e1 = np.cross(nrm, helper)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(nrm, e1)
+    phi = rng.uniform(0.0, 2.0 * math.pi, (n, 1))
+    a = (np.cos(phi) * e1 + np.sin(phi) * e2) * (0.5 * size)
+    b = (-np.sin(phi) * e1 + np.cos(phi) * e2) * (0.5 * size)
+    verts = np.stack([pos - a - b, pos + a - b, pos + a + b, pos - a + b], axis=1).reshape(-1, 3)
+    k = 4 * np.arange(n)[:, None]
+    faces = np.concatenate([k + [0, 1, 2], k + [0, 2, 3]], axis=0)
+    return TriMesh(verts, faces.astype(np.int64))

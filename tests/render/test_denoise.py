@@ -1,0 +1,78 @@
+"""The denoiser (render/denoise.py): OIDN with Mitsuba's AOV guides, on real tiny renders."""
+
+import numpy as np
+import pytest
+
+from alight.detector.backends.apriltag3 import AprilTag3Backend
+from alight.render.camera import CameraConfig
+from alight.render.dataset import tag_truths
+from alight.render.scene import RenderConfig, SceneRenderer
+from alight.render.sensor import IdealSensor
+from alight.scenes.approach import ApproachConfig
+from alight.scenes.scenario import ScenarioConfig, world_states
+from alight.scenes.sun import SunConfig
+
+SC = ScenarioConfig(sun=SunConfig(model="sunsky-fast", elevation_deg=50.0, azimuth_deg=30.0),
+                    approach=ApproachConfig(kind="hover", start_offset=(-0.3, 0.2, 2.0), yaw_offset_deg=15.0))
+CAM = CameraConfig(width_px=160, height_px=120, fov_deg=60.0)
+
+
+@pytest.fixture(scope="module")
+def renders():
+    st = world_states(SC, np.array([0.5]))[0]
+    ref = SceneRenderer(SC, CAM, RenderConfig(spp=256)).render(st, seed=1)
+    raw = SceneRenderer(SC, CAM, RenderConfig(spp=2)).render(st, seed=7)
+    r = SceneRenderer(SC, CAM, RenderConfig(spp=2, denoise="oidn"))
+    dn = r.render(st, seed=7)
+    return st, r, ref, raw, dn
+
+
+def _tag_box(r, st):
+    c = tag_truths(r, st)[0].corners()
+    (x0, y0), (x1, y1) = np.floor(c.min(axis=0)).astype(int), np.ceil(c.max(axis=0)).astype(int)
+    return slice(max(y0, 0), y1 + 1), slice(max(x0, 0), x1 + 1)
+
+
+def test_denoised_tag_region_is_within_tolerance_of_a_256_spp_reference(renders):
+    """On the tag's region the 2-spp OIDN render is within 15% RMS of the 256-spp reference
+    (relative to its mean; measured 12.7%, the raw 2-spp render 22.7%, 4 spp 15.9%: most of
+    what remains is the edges' coverage aliasing at 2 samples, which no denoiser recovers),
+    at most 0.65x the raw render's error, and keeps the mean radiance within 2%."""
+    st, r, ref, raw, dn = renders
+    ys, xs = _tag_box(r, st)
+    m = ref[ys, xs].mean()
+    e_raw = np.sqrt(np.mean((raw[ys, xs] - ref[ys, xs]) ** 2)) / m
+    e_dn = np.sqrt(np.mean((dn[ys, xs] - ref[ys, xs]) ** 2)) / m
+    assert e_dn < 0.15 and e_dn < 0.65 * e_raw, (e_dn, e_raw)
+    assert abs(dn[ys, xs].mean() / m - 1.0) < 0.02
+    assert dn.shape == ref.shape and dn.dtype == np.float32 and np.all(np.isfinite(dn)) and dn.min() >= 0.0
+
+
+def test_denoised_tag_is_detected_where_the_geometry_puts_it(renders):
+    """AprilTag 3 finds the denoised tag's corners within 0.5 px of the projected corners:
+    the denoiser does not move the tag's edges."""
+    st, r, _, _, dn = renders
+    png = IdealSensor().deliver(dn, r.metering_exposure())
+    gray = np.round(png.astype(float) @ [0.299, 0.587, 0.114]).astype(np.uint8)
+    dets = AprilTag3Backend(families=("tag36h11",)).detect(gray)
+    assert [d.tag_id for d in dets] == [0]
+    err = np.linalg.norm(dets[0].corners_px - tag_truths(r, st)[0].corners(), axis=1)
+    assert err.max() < 0.5, err
+
+
+def test_denoise_setting_is_validated_by_name():
+    with pytest.raises(ValueError, match="denoise"):
+        RenderConfig(denoise="optix")
+
+
+def test_doctor_says_which_gpu_and_denoiser_and_why(capsys):
+    import importlib.metadata
+
+    from alight.cli import main
+    from alight.render.backend import _cuda_present
+
+    assert main(["doctor"]) == 0
+    out = capsys.readouterr().out
+    gpu = next(line for line in out.splitlines() if line.startswith("GPU: "))
+    assert ("cuda_ad_" in gpu) == _cuda_present() and ("libcuda.so.1" in gpu)
+    assert f"pyoidn {importlib.metadata.version('pyoidn')}" in out
