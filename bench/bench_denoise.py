@@ -6,9 +6,11 @@ Shadow-sweep's scene (sunsky, the building edge, the b/w tag gliding from 4 to 2
 * ms per frame: render (+ denoise), Dr.Jit on every core, as the loop renders;
 * per-corner error on the UNSHADOWED frames (0-9): an independent OpenCV sub-pixel
   detection (cv2.aruco, tag36h11 dictionary, ``CORNER_REFINE_SUBPIX``) on the ideal
-  camera's 8-bit image against the ground-truth projected corners: median [px], and the
-  mean signed offset against the same detector on a 256-spp reference (does the denoiser
-  move edges? target <= 0.05 px);
+  camera's 8-bit image, median [px] against the ground-truth projected corners (this
+  detector puts a tag's outer corners ~0.3 px inside along each axis, ~0.4 px in all,
+  even at 256 spp: its floor; their mean cancels to 0.01 px) and against the same
+  detector on the 256-spp reference render (the render's grain alone), and the mean signed
+  offset against that reference (does the denoiser move edges? target <= 0.05 px);
 * in the shadowed frames (10-29): AprilTag 3 (gray) recall and false detections, against
   the same on the 256-spp reference (does the denoiser invent or erase edges in shadow?).
 
@@ -46,12 +48,12 @@ def _gray8(img: np.ndarray, exposure: float) -> np.ndarray:
     return np.round(rgb8.astype(float) @ [0.299, 0.587, 0.114]).astype(np.uint8)
 
 
-def _renders(sc, cam, times, spp: int, denoise: str, frames) -> tuple[list, float, list]:
+def _renders(sc, cam, times, spp: int, denoise: str, frames, quality: str = "high") -> tuple[list, float, list]:
     from alight.render.dataset import tag_truths
     from alight.render.scene import RenderConfig, SceneRenderer
     from alight.scenes.scenario import world_states
 
-    r = SceneRenderer(sc, cam, RenderConfig(spp=spp, max_depth=3, denoise=denoise))
+    r = SceneRenderer(sc, cam, RenderConfig(spp=spp, max_depth=3, denoise=denoise, denoise_quality=quality))
     states = world_states(sc, times)
     r.render(states[0], seed=12345)                   # warm-up: kernels compiled
     exp = r.metering_exposure()
@@ -86,22 +88,25 @@ def _recall(imgs, truths) -> tuple[int, int, int]:
     return hit, vis, false
 
 
-def run_case(res, spp: int, denoise: str, ref: dict, n_frames: int) -> dict:
+def run_case(res, spp: int, denoise: str, ref: dict, n_frames: int, quality: str = "high") -> dict:
     sc, cam, times = _scene(*res)
     lit = [k for k in range(min(10, n_frames))]
     shade = [k for k in range(10, n_frames)]
-    imgs, ms, truths = _renders(sc, cam, times, spp, denoise, lit + shade)
-    err, off = [], []
+    imgs, ms, truths = _renders(sc, cam, times, spp, denoise, lit + shade, quality)
+    err, err_ref, off = [], [], []
     for g, tr, c_ref in zip(imgs[:len(lit)], truths[:len(lit)], ref["corners"]):
         c = _corners(g)
         if c is None:
             continue
         err.extend(np.linalg.norm(c - tr.corners(), axis=1))
         if c_ref is not None:
+            err_ref.extend(np.linalg.norm(c - c_ref, axis=1))
             off.append((c - c_ref).mean(axis=0))
     hit, vis, false = _recall(imgs[len(lit):], truths[len(lit):])
-    return {"res": f"{res[0]}x{res[1]}", "spp": spp, "denoise": denoise, "ms": ms,
+    return {"res": f"{res[0]}x{res[1]}", "spp": spp, "denoise": denoise if denoise == "none" else f"{denoise} {quality}",
+            "ms": ms,
             "corner_median_px": float(np.median(err)) if err else float("nan"),
+            "corner_vs_ref_median_px": float(np.median(err_ref)) if err_ref else float("nan"),
             "corners_found": len(err) // 4, "lit": len(lit),
             "offset_vs_ref_px": float(np.linalg.norm(np.mean(off, axis=0))) if off else float("nan"),
             "shadow_recall": f"{hit}/{vis}", "false": false, "ref_recall": ref["recall"]}
@@ -132,20 +137,21 @@ def main() -> None:
     if a.quick:
         resolutions, spps = [(320, 240)], (1, 4, 16)
     print(f"# {platform.processor() or platform.machine()}, {time.strftime('%Y-%m-%d')}")
-    print("| res | spp | denoise | ms/frame | x none | corner median [px] | corners found | edge offset vs 256 spp "
-          "[px] | shadow recall (gray) | false |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| res | spp | denoise | ms/frame | x none | corner vs truth, median [px] | corner vs 256 spp, median [px] | "
+          "corners found | edge offset vs 256 spp [px] | shadow recall (gray) | false |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for res in resolutions:
         ref = reference(res, a.frames)
-        print(f"| {res[0]}x{res[1]} | 256 | none (reference) | - | - | {ref['corner_median_px']:.3f} | - | 0 | "
+        print(f"| {res[0]}x{res[1]} | 256 | none (reference) | - | - | {ref['corner_median_px']:.3f} | 0 | - | 0 | "
               f"{ref['recall']} | - |")
         for spp in spps:
             base = None
-            for dn in ("none", "oidn"):
-                r = run_case(res, spp, dn, ref, a.frames)
+            for dn, q in (("none", "high"), ("oidn", "high"), ("oidn", "fast")):
+                r = run_case(res, spp, dn, ref, a.frames, q)
                 base = r["ms"] if dn == "none" else base
-                print(f"| {r['res']} | {spp} | {dn} | {r['ms']:.0f} | {r['ms'] / base:.2f} | "
-                      f"{r['corner_median_px']:.3f} | {r['corners_found']}/{r['lit']} | {r['offset_vs_ref_px']:.3f} | "
+                print(f"| {r['res']} | {spp} | {r['denoise']} | {r['ms']:.0f} | {r['ms'] / base:.2f} | "
+                      f"{r['corner_median_px']:.3f} | {r['corner_vs_ref_median_px']:.3f} | "
+                      f"{r['corners_found']}/{r['lit']} | {r['offset_vs_ref_px']:.3f} | "
                       f"{r['shadow_recall']} | {r['false']} |", flush=True)
 
 

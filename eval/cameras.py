@@ -72,9 +72,11 @@ class LoopCamera(Protocol):
     label: str       # how every output names this camera
     rendered: bool   # True when Mitsuba renders the frames
 
-    def capture(self, world: WorldState, seed: int) -> CameraFrame:
+    def capture(self, world: WorldState, seed: int, states_at=None) -> CameraFrame:
         """The frame at ``world.t`` seen from ``world.T_WC``; ``seed`` drives the render's
-        Monte Carlo sampling (the camera's noise comes from its own generator)."""
+        Monte Carlo sampling (the camera's noise comes from its own generator);
+        ``states_at(times)``: the true world at past times, for motion blur over the
+        exposure (a rendered camera with ``camera.motion_blur_subframes > 0``)."""
 
 
 class GeometricCamera:
@@ -90,8 +92,8 @@ class GeometricCamera:
         self.levels = {(t.family, t.tag_id): i for i, t in enumerate(design.tags)}
         self.label = "geometric (projected corners with noise; NOT rendered)"
 
-    def capture(self, world: WorldState, seed: int) -> CameraFrame:
-        t0 = time.perf_counter()
+    def capture(self, world: WorldState, seed: int, states_at=None) -> CameraFrame:
+        t0 = time.perf_counter()   # (projected corners: no exposure, no motion blur)
         T_CF = np.linalg.inv(world.T_WC) @ world.T_WF
         out = []
         for spec in self.design.tags:
@@ -150,9 +152,9 @@ class RenderedCamera:
         self.label = (f"rendered (Mitsuba, {camera.width_px}x{camera.height_px}, {render.spp} spp), "
                       f"{camera_label(camera)}")
 
-    def capture(self, world: WorldState, seed: int) -> CameraFrame:
+    def capture(self, world: WorldState, seed: int, states_at=None) -> CameraFrame:
         t0 = time.perf_counter()
-        d = self.camera.capture(world, seed, self.rng)   # the delivered images only
+        d = self.camera.capture(world, seed, self.rng, states_at=states_at)   # the delivered images only
         render_s = time.perf_counter() - t0
         linear = d.linear() if self.detector.variant.invariant else None
         fd = self.detector.process(srgb8=d.srgb8, linear=linear)

@@ -70,7 +70,7 @@ from ..estimation.history import PoseHistory
 from ..estimation.measurement import (MeasurementNoiseConfig, OwnStateNoise, consider_covariance,
                                       detector_bias_covariance, measurement_R)
 from ..render.camera import CameraConfig, intrinsics
-from ..render.scene import RenderConfig
+from ..render.scene import RenderConfig, check_sun_for_camera
 from ..runtime import is_interrupt
 from ..scenes import contact as _contact
 from ..scenes import motion as _motion
@@ -187,6 +187,8 @@ class LandConfig:
 
     def __post_init__(self):
         parse_variant(self.variant)
+        if self.camera_mode == "rendered":
+            check_sun_for_camera(self.scenario.sun.model, self.camera.model)
 
 
 # ------------------------------------------------------------------ typed hand-overs
@@ -357,6 +359,37 @@ def world_state(cfg: LandConfig, t: float, ps: _motion.PlatformState, q: _plant.
     return WorldState(t, T_WP, q.T_WB, T_WC, T_WF, ps, direction_to_sun_W(el, az), el, az)
 
 
+class RecentTruth:
+    """The true platform and quadrotor of the last ``horizon_s`` [s] of physics steps, for
+    a rendered camera's motion blur: :meth:`states_at` gives the renderer's WorldStates at
+    past times inside the exposure (the platform advanced exactly from the step before,
+    the quadrotor's position moved on at that step's velocity, its attitude held: within
+    one physics step). Times before the first step are clamped to it."""
+
+    def __init__(self, cfg: LandConfig, horizon_s: float):
+        import collections
+
+        self.cfg = cfg
+        self._steps = collections.deque(maxlen=int(math.ceil(horizon_s * cfg.rates.physics_hz)) + 2)
+
+    def push(self, t: float, ps: _motion.PlatformState, q: _plant.QuadState) -> None:
+        self._steps.append((t, ps, q))
+
+    def states_at(self, times) -> list[WorldState]:
+        cfg, steps = self.cfg, self._steps
+        out = []
+        for tau in np.asarray(times, dtype=float):
+            t_k, ps, q = next((s for s in reversed(steps) if s[0] <= tau + 1e-12), steps[0])
+            dt = max(float(tau) - t_k, 0.0)
+            if dt > 0.0:
+                ps = _motion.advance(cfg.scenario.platform.motion, ps, dt, substep=dt)
+                q = dataclasses.replace(q, t=t_k + dt, p_W=q.p_W + q.v_W * dt)
+            gimbal = _plant.gimbal_state(q.R_WB, cfg.gimbal)
+            T_WC = _plant.camera_pose(q.T_WB, gimbal, cfg.scenario.camera_mount)
+            out.append(world_state(cfg, t_k + dt, ps, q, T_WC))
+        return out
+
+
 def make_camera(cfg: LandConfig, rng: np.random.Generator, renderer=None) -> LoopCamera:
     """The loop camera ``cfg.camera_mode`` names, its noise drawn from ``rng``; a rendered
     camera reuses ``renderer`` when given (see :class:`~alight.eval.cameras.RenderedCamera`)."""
@@ -420,6 +453,10 @@ class ClosedLoop:
         qh, qz = self.own_noise.frame_q()
         self.ekf = TargetEKF(dataclasses.replace(cfg.ekf, q_frame=(cfg.ekf.q_frame[0] + qh, cfg.ekf.q_frame[1] + qz)))
         self.poses = PoseHistory()
+        self.recent = None   # the true world's last steps, for a rendered camera's motion blur
+        if getattr(self.camera, "rendered", False) and cfg.camera.motion_blur_subframes > 0:
+            sens = cfg.camera.sensor
+            self.recent = RecentTruth(cfg, max(sens.exposure_max_s, sens.exposure_time_s) + 2.0 / cfg.rates.physics_hz)
         if planner is not None and planner.cfg != cfg.planner:
             raise ValueError("ClosedLoop: the given planner was built for another PlannerConfig")
         self.planner = planner if planner is not None else Planner(cfg.planner)
@@ -475,6 +512,8 @@ class ClosedLoop:
         """One physics step through the named steps; False once the flight has ended."""
         t = self.t
         gimbal = _plant.gimbal_state(self.q.R_WB, self.cfg.gimbal)
+        if self.recent is not None:
+            self.recent.push(t, self.ps, self.q)
         own = self.own = self.nav.measure(self.q, gimbal.level_roll, gimbal.level_pitch)
         self.poses.push(t, own.p_W, own.R_WB, GimbalAngles(own.gimbal_roll, own.gimbal_pitch))
         if self.step_index % self.n_cam == 0:
@@ -516,7 +555,8 @@ class ClosedLoop:
         st = world_state(self.cfg, t, self.ps, self.q, T_WC)
         seed = int(np.random.SeedSequence([self.cfg.seed, self.n_frames]).generate_state(1, dtype=np.uint32)[0])
         self.world = st
-        frame = self.camera.capture(st, seed)
+        frame = (self.camera.capture(st, seed) if self.recent is None
+                 else self.camera.capture(st, seed, states_at=self.recent.states_at))
         self.n_frames += 1
         if self.n_frames == 1:
             self.wall_first = time.perf_counter()  # after the first frame's kernel compile

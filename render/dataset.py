@@ -57,7 +57,7 @@ from ..scenes.scenario import ScenarioConfig, WorldState, pad_design, world_stat
 from ..scenes.sun import cloud_active, sun_cloud_factor
 from .camera import CameraConfig, intrinsics, lens_meta, make_lens, tag_view
 from .manifest import SCHEMA_VERSION, FrameRecord, TagTruth, read_frames
-from .scene import RenderConfig
+from .scene import RenderConfig, check_sun_for_camera
 from .sensor import (RGB_BANDWIDTH_NM, RGB_CHANNEL_NM, SensorState, delivered_entry, delivered_linear,
                      electrons_per_unit_s, sensor_label, sensor_meta)
 from .spectral import DEFAULT_CAMERA, camera_sensitivities, resolve_camera_name
@@ -128,7 +128,12 @@ def expand(cfg: DatasetConfig) -> list[Sequence]:
 
 
 def _check_camera(c: DatasetConfig, where: str = "") -> None:
-    """Cross-key checks of the camera: variant vs camera model, exposure vs frame rate."""
+    """Cross-key checks of the camera: variant vs camera model, sun model vs camera model,
+    exposure vs frame rate."""
+    try:
+        check_sun_for_camera(c.scenario.sun.model, c.camera.model)
+    except ConfigError as e:
+        raise ConfigError(e.key, f"{e}{where}") from e
     v = c.render.variant
     if v not in ("auto", "cuda", "llvm", "scalar") and ("spectral" in v) != (c.camera.model == "spectral"):
         raise ConfigError("render.variant", f"{v!r} does not match camera.model = {c.camera.model!r}{where} "
@@ -339,12 +344,14 @@ class SequenceCamera:
         self._state: SensorState | None = None
         self._started = False
 
-    def capture(self, st: WorldState, seed: int, rng: np.random.Generator, spp: int | None = None):
+    def capture(self, st: WorldState, seed: int, rng: np.random.Generator, spp: int | None = None,
+                states_at=None):
         """One frame in sequence: its :class:`Delivered` images; the exposure is the one
-        the previous call's auto-exposure chose (the metered one first)."""
+        the previous call's auto-exposure chose (the metered one first). ``states_at``:
+        see :meth:`linear`."""
         if not self._started:
             self._state, self._started = self.initial_state(), True
-        d = self.deliver(self.linear(st, seed, self._state, spp), self._state, rng)
+        d = self.deliver(self.linear(st, seed, self._state, spp, states_at), self._state, rng)
         if d.next_state is not None:
             self._state = d.next_state
         return d
@@ -359,16 +366,24 @@ class SequenceCamera:
     def exposure_time_s(self, state: SensorState | None) -> float:
         return state.exposure_time_s if state is not None else self.cam.sensor.exposure_time_s
 
-    def linear(self, st: WorldState, seed: int, state: SensorState | None = None, spp: int | None = None) -> np.ndarray:
+    def linear(self, st: WorldState, seed: int, state: SensorState | None = None, spp: int | None = None,
+               states_at=None) -> np.ndarray:
         """The frame (H, W, 3) float32 at the sensor: one render, or with motion blur the
-        mean of ``motion_blur_subframes`` renders over the exposure centred on ``st.t``
-        (clamped at t = 0)."""
+        mean of ``motion_blur_subframes`` renders spread over the exposure (the one the
+        sensor state says auto-exposure chose). A dataset's exposure is centred on
+        ``st.t`` (clamped at t = 0) and its sub-frame poses come from the scenario's
+        approach; ``states_at(times)`` (the closed loop's) gives them instead from a
+        simulated flight, over an exposure that ENDS at ``st.t`` (the flight cannot see
+        its future)."""
         n = self.cam.motion_blur_subframes
         if n <= 0:
             return self.renderer.render(st, seed, spp)
         te = self.exposure_time_s(state)
-        times = np.maximum(st.t + ((np.arange(n) + 0.5) / n - 0.5) * te, 0.0)
-        subs = world_states(self.renderer.scenario, times)
+        if states_at is None:
+            times = np.maximum(st.t + ((np.arange(n) + 0.5) / n - 0.5) * te, 0.0)
+            subs = world_states(self.renderer.scenario, times)
+        else:
+            subs = states_at(st.t - te + (np.arange(n) + 0.5) / n * te)
         return self.renderer.render_exposure(st, subs, seed, spp)
 
     def deliver(self, linear: np.ndarray, state: SensorState | None, rng: np.random.Generator) -> Delivered:

@@ -1,11 +1,13 @@
 """Denoising the RENDER (Monte Carlo grain) before the sensor model adds the camera's noise.
 
 Intel Open Image Denoise (``pyoidn``, CPU) with Mitsuba's albedo and shading-normal AOVs
-as auxiliary images (``RenderConfig.denoise = "oidn"``): the renderer wraps its path
-integrator in an ``aov`` integrator (``albedo:albedo, nn:sh_normal``), so one render gives
-the noisy radiance and both guides, and OIDN's RT filter (HDR: the radiance is linear and
-unbounded) returns the cleaned radiance. The guides are themselves Monte Carlo estimates
-(pixel-averaged over the same samples), so OIDN prefilters them (``clean_aux = False``).
+as auxiliary images (``RenderConfig.denoise = "oidn"``): besides its path-traced frame the
+renderer renders the guides with an ``aov`` integrator (``albedo:albedo, nn:sh_normal``,
+primary hits only: ~2 ms at 320x240; wrapping the path integrator in ``aov`` instead had
+doubled the frame's cost), and OIDN's RT filter (HDR: the radiance is linear and unbounded)
+returns the cleaned radiance. The guides are themselves Monte Carlo estimates
+(pixel-averaged over their samples, so antialiased edges), so OIDN prefilters them
+(``clean_aux = False``).
 
 Why before the sensor: the renderer's grain is an artefact no real camera has; the
 camera's own shot and read noise (render/sensor.py) is physics and is added afterwards,

@@ -52,6 +52,7 @@ EXPOSURE_KEY_WHITE = 0.8
 _LUMA = np.array([0.2126, 0.7152, 0.0722])
 # Seed offsets of the extra passes of one frame (sky pass of a clouded sequence,
 # motion-blur sub-frames): odd 32-bit constants, so the passes draw other samples.
+_GUIDE_SEED = 0x5A5A5A5A   # the denoiser's guide render: its own sample stream
 _SKY_PASS_SEED = 0x5BD1E995
 _SUBFRAME_SEED = 0x9E3779B1
 
@@ -91,6 +92,16 @@ class RenderConfig:
                 r"(scalar|llvm_ad|cuda_ad)_(rgb|spectral)", self.variant):
             raise ValueError(f"variant {self.variant!r} is not 'auto', 'cuda', 'llvm', 'scalar' or a Mitsuba "
                              f"variant like 'llvm_ad_rgb' / 'scalar_spectral'")
+
+
+def check_sun_for_camera(sun_model: str, camera_model: str, key: str = "scenario.sun.model") -> None:
+    """ConfigError (naming ``key``) when the sun model cannot light this camera's renders:
+    'sunsky-fast' integrates sunsky into RGB irradiances, so a spectral camera needs 'sunsky'."""
+    if camera_model == "spectral" and sun_model == "sunsky-fast":
+        from ..config import ConfigError
+
+        raise ConfigError(key, "'sunsky-fast' is for the RGB camera (its irradiances are RGB); a spectral "
+                               "camera (camera.model = 'spectral') needs 'sunsky' or 'directional'")
 
 
 def _bitmap(mi, arr: np.ndarray):
@@ -227,6 +238,8 @@ class SceneRenderer:
         scene.update(self._emitters())
         self.scene = mi.load_dict(scene)
         self.params = mi.traverse(self.scene)
+        self._aov = (None if self.render_cfg.denoise == "none"
+                     else mi.load_dict({"type": "aov", "aovs": "albedo:albedo,nn:sh_normal"}))
         self._moving = {"platform": "P", "deck": "P", "tag": "P"}
         if "quad" in self._rest:
             self._moving["quad"] = "B"
@@ -243,12 +256,10 @@ class SceneRenderer:
             self._sun_value0 = type(v)(v)
 
     def _integrator(self) -> dict:
-        """The path integrator; with a denoiser, inside an ``aov`` integrator that adds the
-        albedo and shading-normal guides as the image's last six channels."""
-        path = {"type": "path", "max_depth": self.render_cfg.max_depth}
-        if self.render_cfg.denoise == "none":
-            return path
-        return {"type": "aov", "aovs": "albedo:albedo,nn:sh_normal", "integrator": path}
+        """The path integrator (the denoiser's guides come from a separate ``aov`` render,
+        :meth:`_guides`: primary hits only, ~2 ms at 320x240, where wrapping the path
+        integrator in ``aov`` doubled the frame's cost)."""
+        return {"type": "path", "max_depth": self.render_cfg.max_depth}
 
     def _emitters(self) -> dict:
         """The emitter dicts of this scenario (plain data), built once: the scene and the
@@ -389,21 +400,26 @@ class SceneRenderer:
         if self._split_sun:
             p["sun.sun_scale"], p["sun.sky_scale"] = sun.sun_scale, 0.0
             p.update()
-            a = np.array(mi.render(self.scene, seed=int(seed) & 0xFFFFFFFF, spp=spp), dtype=np.float32)
+            a = np.array(mi.render(self.scene, seed=int(seed) & 0xFFFFFFFF, spp=spp), dtype=np.float32)[..., :3]
             p["sun.sun_scale"], p["sun.sky_scale"] = 0.0, sun.sky_scale
             p.update()
             b = np.array(mi.render(self.scene, seed=(int(seed) ^ _SKY_PASS_SEED) & 0xFFFFFFFF, spp=spp),
-                         dtype=np.float32)
-            return (np.float32(f) * a[..., :3] + b[..., :3]).astype(np.float32), self._guides(a)
+                         dtype=np.float32)[..., :3]
+            return (np.float32(f) * a + b).astype(np.float32), self._guides(seed, spp)
         if self._sun_key is not None and f != self._sun_factor:
             p[self._sun_key] = self._sun_value0 * f
             p.update()
             self._sun_factor = f
-        img = np.array(mi.render(self.scene, seed=int(seed) & 0xFFFFFFFF, spp=spp), dtype=np.float32)
-        return img[..., :3], self._guides(img)
+        img = mi.render(self.scene, seed=int(seed) & 0xFFFFFFFF, spp=spp)
+        return np.array(img, dtype=np.float32)[..., :3], self._guides(seed, spp)
 
-    def _guides(self, img: np.ndarray) -> np.ndarray | None:
-        return None if self.render_cfg.denoise == "none" else img[..., -6:]
+    def _guides(self, seed: int, spp: int) -> np.ndarray | None:
+        """The denoiser's albedo and shading-normal guides (Hr, Wr, 6) at the current pose,
+        from the ``aov`` integrator at the colour render's spp; None without a denoiser."""
+        if self._aov is None:
+            return None
+        g = self.mi.render(self.scene, integrator=self._aov, seed=(int(seed) ^ _GUIDE_SEED) & 0xFFFFFFFF, spp=spp)
+        return np.array(g, dtype=np.float32)[..., -6:]
 
     def _finish(self, color: np.ndarray, guides: np.ndarray | None) -> np.ndarray:
         """Denoise (if configured), then the lens."""

@@ -379,3 +379,51 @@ def test_the_gnss_loop_filter_carries_the_navigation_jitter_as_frame_motion():
     m = consistency_metrics(res)
     lo, hi = m["nees_pos_band_95"]
     assert lo <= m["nees_pos_mean"] <= hi and m["nis_mean"] > 1.5
+
+
+def test_motion_blur_in_the_loop_samples_the_flight_over_an_exposure_ending_at_the_frame():
+    """camera.motion_blur_subframes in the closed loop: the renderer gets sub-frame worlds
+    from the simulated flight (not the scenario's scripted approach), at times spread over
+    the exposure that ends at the frame's time, the platform where it truly was then."""
+    from alight.config import replace_path
+
+    cfg = load_scenario("default")
+    for key, value in (("camera", {"width_px": 160, "height_px": 120, "fov_deg": 70.0, "motion_blur_subframes": 3}),
+                       ("render.spp", 1), ("max_time_s", 0.3)):
+        cfg = replace_path(cfg, key, from_dict(type(cfg.camera), value) if key == "camera" else value)
+    loop = ClosedLoop(cfg)
+    r = loop.camera.renderer
+    seen, real = [], r.render_exposure
+
+    def spy(st, subs, seed, spp=None):
+        seen.append((st.t, [(s.t, s.platform.x) for s in subs]))
+        return real(st, subs, seed, spp)
+
+    r.render_exposure = spy
+    loop.run()
+    assert len(seen) >= 5
+    x0, v = cfg.scenario.platform.motion.start_xy[0], cfg.scenario.platform.motion.speed
+    for t, subs in seen[1:]:                                # (the frame at t = 0 has no past: clamped)
+        ts = np.array([s[0] for s in subs])
+        te = (ts[-1] - ts[0]) * 3 / 2                        # sub-frames at (j + 0.5) / 3 of it
+        assert 0.0 < te <= cfg.camera.sensor.exposure_max_s + 1e-12
+        np.testing.assert_allclose(ts, t - te + (np.arange(3) + 0.5) / 3 * te, atol=1e-12)
+        np.testing.assert_allclose([s[1] for s in subs], x0 + v * ts, atol=1e-9)
+
+
+def test_the_spectral_camera_flies_in_the_closed_loop():
+    """camera.model = 'spectral' in the loop (Nikon D5100 sensitivities, the full sunsky):
+    frames are rendered spectrally, named so, and the tag is detected in them; the
+    RGB-only 'sunsky-fast' is refused by name."""
+    from alight.config import ConfigError, replace_path
+
+    cfg = load_scenario("default")
+    with pytest.raises(ConfigError, match=r"scenario\.sun\.model"):
+        replace_path(cfg, "camera.model", "spectral")
+    for key, value in (("scenario.sun.model", "sunsky"), ("camera.model", "spectral"),
+                       ("max_time_s", 0.5)):
+        cfg = replace_path(cfg, key, value)
+    loop = ClosedLoop(cfg)
+    assert loop.camera.renderer.spectral and "spectral" in loop.camera.label
+    res = loop.run()
+    assert res.n_frames >= 9 and res.n_detections >= 0.8 * res.n_frames

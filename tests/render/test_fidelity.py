@@ -1,4 +1,5 @@
-"""The denoiser (render/denoise.py): OIDN with Mitsuba's AOV guides, on real tiny renders."""
+"""Render fidelity on real tiny renders: the denoiser (render/denoise.py, OIDN with Mitsuba's AOV
+guides), motion blur against its analytic form, and what `alight doctor` says of GPU and denoiser."""
 
 import numpy as np
 import pytest
@@ -76,3 +77,40 @@ def test_doctor_says_which_gpu_and_denoiser_and_why(capsys):
     gpu = next(line for line in out.splitlines() if line.startswith("GPU: "))
     assert ("cuda_ad_" in gpu) == _cuda_present() and ("libcuda.so.1" in gpu)
     assert f"pyoidn {importlib.metadata.version('pyoidn')}" in out
+
+
+def test_motion_blur_matches_the_analytic_blur_of_a_moving_square():
+    """A camera sliding 8 px sideways (parallel to the tag's plane) during the exposure:
+    the mean of 16 sub-frame renders (SceneRenderer.render_exposure) against the sharp
+    render convolved with the analytic 8-px box along the motion, on the tag's region:
+    within 4% RMS (of its mean), while the sharp render itself is 5x further off."""
+    import dataclasses
+
+    from scipy import ndimage
+
+    from alight.config import from_dict
+
+    sc = from_dict(ScenarioConfig, {"sun": {"model": "directional", "elevation_deg": 60.0, "azimuth_deg": 30.0},
+                                    "quadrotor": {"cast_shadow": False},
+                                    "approach": {"kind": "hover", "start_offset": [0.0, 0.0, 2.0]}})
+    r = SceneRenderer(sc, CAM, RenderConfig(spp=64))
+    st = world_states(sc, np.array([0.0]))[0]
+    f = r.K[0, 0]
+    depth = float((np.linalg.inv(st.T_WC) @ st.T_WF)[2, 3])
+    L = 8.0                                                   # blur length [px] along the image x axis
+    x_C_W = st.T_WC[:3, 0]                                     # the camera's x axis in W
+    subs = []
+    for j in range(16):
+        T = st.T_WC.copy()
+        T[:3, 3] += x_C_W * ((j + 0.5) / 16 - 0.5) * L * depth / f
+        subs.append(dataclasses.replace(st, T_WC=T))
+    blurred = SceneRenderer(sc, CAM, RenderConfig(spp=16)).render_exposure(st, subs, seed=3)
+    sharp = r.render(st, seed=5)
+    # moving the camera by +d moves the image by -d: average the sharp image over the shifts
+    shifts = -((np.arange(64) + 0.5) / 64 - 0.5) * L
+    analytic = np.mean([ndimage.shift(sharp, (0.0, s, 0.0), order=1, mode="nearest") for s in shifts], axis=0)
+    ys, xs = _tag_box(r, st)
+    m = analytic[ys, xs].mean()
+    err = np.sqrt(np.mean((blurred[ys, xs] - analytic[ys, xs]) ** 2)) / m
+    err_sharp = np.sqrt(np.mean((sharp[ys, xs] - analytic[ys, xs]) ** 2)) / m
+    assert err < 0.04 and err_sharp > 5.0 * err, (err, err_sharp)
