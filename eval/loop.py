@@ -56,7 +56,7 @@ from typing import Callable
 import numpy as np
 
 from .. import frames
-from ..config import configclass, param
+from ..config import ConfigError, configclass, param
 from ..control import (AttitudeCommand, LandingConfig, LandingController, Mission, MissionConfig, MissionInput,
                        Planner, PlannerConfig, PositionController, PositionControllerConfig, TargetState,
                        landing_request)
@@ -189,6 +189,11 @@ class LandConfig:
         parse_variant(self.variant)
         if self.camera_mode == "rendered":
             check_sun_for_camera(self.scenario.sun.model, self.camera.model)
+        if self.scenario.camera_mount.mount != "gimbal":
+            raise ConfigError("scenario.camera_mount.mount",
+                              f"{self.scenario.camera_mount.mount!r}: the closed loop flies a stabilised gimbal only "
+                              "(its measurement chain reads the gimbal's angles); a body-fixed camera is supported "
+                              "in datasets and `alight estimate`")
 
 
 # ------------------------------------------------------------------ typed hand-overs
@@ -415,10 +420,6 @@ class ClosedLoop:
     def __init__(self, cfg: LandConfig, camera: LoopCamera | None = None, keep_video: bool = False,
                  renderer=None, planner: Planner | None = None):
         self.cfg = cfg
-        if cfg.scenario.camera_mount.mount != "gimbal":
-            raise ValueError(f"scenario.camera_mount.mount = {cfg.scenario.camera_mount.mount!r}: the closed loop "
-                             "flies a stabilised gimbal only (its measurement chain reads the gimbal's angles); "
-                             "a body-fixed camera is supported in datasets and `alight estimate`")
         # One stream per consumer; spawn(n)'s first children are spawn(3)'s, so the camera,
         # wind and navigation streams are those of a loop without faults.
         rng_cam, rng_wind, rng_nav, *rng_faults = (np.random.default_rng(s) for s in

@@ -358,9 +358,10 @@ def test_search_progress_cruises_then_brakes_to_stop_at_the_fence():
 
 
 def test_a_body_fixed_camera_is_refused_by_the_loop_with_the_field_named():
-    cfg = from_dict(LandConfig, {"camera_mode": "geometric", "scenario": {"camera_mount": {"mount": "body"}}})
-    with pytest.raises(ValueError, match=r"scenario\.camera_mount\.mount"):
-        ClosedLoop(cfg)
+    from alight.config import ConfigError
+
+    with pytest.raises(ConfigError, match=r"scenario\.camera_mount\.mount"):
+        from_dict(LandConfig, {"camera_mode": "geometric", "scenario": {"camera_mount": {"mount": "body"}}})
 
 
 def test_the_gnss_loop_filter_carries_the_navigation_jitter_as_frame_motion():
