@@ -177,17 +177,13 @@ class SceneRenderer:
         p.update()
         return mesh
 
-    def _build(self):
-        mi = self.mi
+    def _rest_meshes(self) -> dict:
+        """Rest geometry of the moving meshes, in their own frames (P or B)."""
         sc = self.scenario
         deck = sc.platform.deck_height
-        dark, light = print_inks(sc.tag.print)
-        self.ink_rgb = {"dark": reflectance_rgb(dark), "light": reflectance_rgb(light)}
-
-        # Rest geometry of moving meshes, in their own frames (P or B).
         L, Wd = sc.platform.deck_size
         body_h = max(deck, 0.02)
-        self._rest = {
+        rest = {
             "platform": meshes.box((L, Wd, body_h), center=(0.0, 0.0, deck - body_h / 2)),
             "deck": meshes.quad(L / 2, Wd / 2, deck + TAG_LIFT / 2),
         }
@@ -196,9 +192,21 @@ class SceneRenderer:
         h = self.pad_side / 2
         q = meshes.quad(h, h, deck + TAG_LIFT)
         uv = np.stack([(h - q.vertices[:, 1]) / (2 * h), (h - q.vertices[:, 0]) / (2 * h)], axis=1)
-        self._rest["tag"] = meshes.TriMesh(q.vertices, q.faces, uv)
+        rest["tag"] = meshes.TriMesh(q.vertices, q.faces, uv)
         if sc.quadrotor.cast_shadow:
-            self._rest["quad"] = quadrotor_mesh(sc.quadrotor)
+            rest["quad"] = quadrotor_mesh(sc.quadrotor)
+        if sc.platform.body == "pickup":   # a cab in front of the bed (P: x forward)
+            cab_h = deck + 0.9
+            rest["cab"] = meshes.box((1.2, Wd, cab_h), center=(L / 2 + 0.6, 0.0, cab_h / 2))
+        return rest
+
+    def _build(self):
+        mi = self.mi
+        sc = self.scenario
+        dark, light = print_inks(sc.tag.print)
+        self.ink_rgb = {"dark": reflectance_rgb(dark), "light": reflectance_rgb(light)}
+
+        self._rest = self._rest_meshes()
 
         self.inks = {"dark": dark, "light": light}
         mask, _side = tags.pad_mask(self.design)
@@ -230,6 +238,11 @@ class SceneRenderer:
         }
         if "quad" in self._rest:
             scene["quad"] = self._mesh("quad", self._rest["quad"], self._surface("neutral3.5"))
+        if "cab" in self._rest:
+            scene["cab"] = self._mesh("cab", self._rest["cab"], self._surface(sc.platform.body_reflectance))
+        if sc.road.enabled:
+            scene["ground"]["bsdf"] = self._surface(sc.road.verge_reflectance)
+            scene.update(self._road(sc.road))
         for i, c in enumerate(sc.casters):
             bsdf = self._surface(c.reflectance)
             if c.kind == "tree" and c.crown == "leaves":   # leaves are seen from both sides
@@ -243,6 +256,8 @@ class SceneRenderer:
         self._moving = {"platform": "P", "deck": "P", "tag": "P"}
         if "quad" in self._rest:
             self._moving["quad"] = "B"
+        if "cab" in self._rest:
+            self._moving["cab"] = "P"
         s = sc.sun
         # sunsky + cloud: sun and sky in two passes (module doc); directional: update.
         self._split_sun = cloud_active(s) and s.model == "sunsky" and s.sun_scale > 0.0
@@ -254,6 +269,18 @@ class SceneRenderer:
             self._sun_key = next(k for k in ("sun.irradiance.d65.values", "sun.irradiance.value") if k in self.params.keys())
             v = self.params[self._sun_key]
             self._sun_value0 = type(v)(v)
+
+    def _road(self, road) -> dict:
+        """The road's meshes (scenes/road.py): textured asphalt, painted lines, in W."""
+        from ..scenes.road import asphalt_texture, road_parts
+
+        tex = {**_bitmap(self.mi, asphalt_texture(road)), "filter_type": "bilinear", "wrap_mode": "repeat"}
+        out = {}
+        for part in road_parts(road):
+            bsdf = ({"type": "blendbsdf", "weight": tex, "bsdf_0": self._surface("black"),
+                     "bsdf_1": self._surface("neutral3.5")} if part.material == "asphalt" else self._surface(part.material))
+            out[part.name] = self._mesh(part.name, part.mesh, bsdf)
+        return out
 
     def _integrator(self) -> dict:
         """The path integrator (the denoiser's guides come from a separate ``aov`` render,

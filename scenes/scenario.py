@@ -23,6 +23,7 @@ from ..config import configclass, param
 from . import approach as _approach
 from . import motion as _motion
 from . import quadrotor as _quad
+from . import road as _road
 from . import tags as _tags
 from .casters import CasterConfig
 from .materials import INKS, PRINTS
@@ -54,6 +55,10 @@ class PlatformConfig:
     deck_size: tuple[float, float] = param((1.2, 1.0), gt=0.0, doc="deck length (forward) and width [m]")
     deck_height: float = param(0.5, ge=0.0, le=5.0, doc="deck top above the ground [m]")
     body_reflectance: str = param("neutral3.5", choices=tuple(INKS), doc="vehicle body colour")
+    body: str = param("box", choices=("box", "pickup"),
+                      doc="vehicle body: 'box' (the deck on a box of its footprint) or 'pickup' (the deck is a "
+                          "pickup's bed, a 1.2 m cab 0.9 m above the deck in front of it, casting its shadow on the "
+                          "bed when the sun is low ahead; the touchdown model knows the deck only)")
     motion: _motion.MotionConfig = field(default_factory=_motion.MotionConfig)
 
 
@@ -64,6 +69,7 @@ class ScenarioConfig:
     sun: SunConfig = field(default_factory=SunConfig)
     casters: tuple[CasterConfig, ...] = param((), doc="static shadow casters along the route")
     ground_reflectance: str = param("neutral3.5", choices=tuple(INKS), doc="ground surface (asphalt-like grey by default)")
+    road: _road.RoadConfig = field(default_factory=_road.RoadConfig)
     quadrotor: _quad.QuadrotorConfig = field(default_factory=_quad.QuadrotorConfig)
     camera_mount: _quad.CameraMountConfig = field(default_factory=_quad.CameraMountConfig)
     approach: _approach.ApproachConfig = field(default_factory=_approach.ApproachConfig)
