@@ -90,6 +90,7 @@ import numpy as np
 from ..config import configclass, param
 from ..frames import R_to_rpy, rot_x, rot_y, rot_z
 from ..scenes.quadrotor import R_GC, R_GC_DOWN, CameraMountConfig
+from ..scenes.tags import square_corners_F
 from .chain import GimbalAngles, GimbalMount, tag_position_W
 from .ekf import EKFConfig
 
@@ -204,13 +205,18 @@ class OwnStateNoise:
         return (0.5 * (sx * sx + sy * sy) * k, sz * sz * k)
 
 
+def _about_ray(p: np.ndarray, var_along: float, var_across: float) -> np.ndarray:
+    """Covariance (3, 3) symmetric about the line of sight to ``p`` (3,): ``var_along``
+    along it, ``var_across`` in every direction across it."""
+    u = p / math.sqrt(float(p @ p))
+    return var_across * np.eye(3) + (var_along - var_across) * np.outer(u, u)
+
+
 def _angle_cov(p_rel_W: np.ndarray, tilt: float, yaw: float) -> np.ndarray:
     """Covariance (3, 3) [m^2] of a point at ``p_rel_W`` (3,) [m] from the camera when the
     camera's attitude is off by ``tilt`` [rad] (about axes across the line of sight) and
     ``yaw`` [rad] (about the vertical)."""
-    rho2 = float(p_rel_W @ p_rel_W)
-    u = p_rel_W / math.sqrt(rho2)
-    C = tilt * tilt * rho2 * (np.eye(3) - np.outer(u, u))
+    C = _about_ray(p_rel_W, 0.0, tilt * tilt * float(p_rel_W @ p_rel_W))
     e = np.array([-p_rel_W[1], p_rel_W[0], 0.0])       # e_z x h: where a yaw error moves the point
     return C + yaw * yaw * np.outer(e, e)
 
@@ -272,9 +278,6 @@ def frame_chain(T_WB: np.ndarray, cam: CameraMountConfig) -> FrameChain:
     return FrameChain(mount, GimbalAngles(roll, pitch), p_WB, yaw, R_WC)
 
 
-_CORNERS_UNIT = np.array([[-0.5, 0.5, 0.0], [0.5, 0.5, 0.0], [0.5, -0.5, 0.0], [-0.5, -0.5, 0.0]])
-
-
 def pnp_covariance_C(p_CF: np.ndarray, R_CF: np.ndarray, f_px: float, tag_size_m: float, sigma_px: float,
                      sigma_common_px: float) -> np.ndarray:
     """First-order covariance (3, 3) [m^2] in C of the tag's position from a four-corner pose.
@@ -291,7 +294,7 @@ def pnp_covariance_C(p_CF: np.ndarray, R_CF: np.ndarray, f_px: float, tag_size_m
     """
     p = np.asarray(p_CF, dtype=float)
     R_CF = np.asarray(R_CF, dtype=float)
-    P = _CORNERS_UNIT * tag_size_m @ R_CF.T                  # corners about the origin, in C
+    P = square_corners_F(tag_size_m) @ R_CF.T                 # corners about the origin, in C
     X = P + p
     z = X[:, 2]
     if np.any(z <= 1e-6):
@@ -323,9 +326,7 @@ def detector_bias_covariance(p_rel_W: np.ndarray, f_px: float, noise: Measuremen
     rho = float(np.linalg.norm(p))
     if rho == 0.0:
         return np.zeros((3, 3))
-    u = p / rho
-    lat2 = (noise.bias_lateral_px * rho / f_px) ** 2
-    return lat2 * np.eye(3) + ((noise.bias_range_frac * rho) ** 2 - lat2) * np.outer(u, u)
+    return _about_ray(p, (noise.bias_range_frac * rho) ** 2, (noise.bias_lateral_px * rho / f_px) ** 2)
 
 
 def _camera_R(p: np.ndarray, f_px: float, tag_size_m: float, noise: MeasurementNoiseConfig,
@@ -336,10 +337,9 @@ def _camera_R(p: np.ndarray, f_px: float, tag_size_m: float, noise: MeasurementN
         R_CF = np.diag([1.0, -1.0, -1.0]) if R_CF is None else R_CF   # default: facing the camera
         return pnp_covariance_C(p, R_CF, f_px, tag_size_m, noise.sigma_px, noise.sigma_common_px) + fl2 * np.eye(3)
     rho = float(np.linalg.norm(p))
-    u = p / rho
     var_lat = (noise.sigma_px * rho / (2.0 * f_px)) ** 2 + fl2
     var_rng = (_EDGE_FACTOR * noise.sigma_side_px * rho * rho / (f_px * tag_size_m)) ** 2 + fl2
-    return var_lat * np.eye(3) + (var_rng - var_lat) * np.outer(u, u)
+    return _about_ray(p, var_rng, var_lat)
 
 
 def measurement_R(p_CF: np.ndarray, R_WC: np.ndarray, f_px: float, tag_size_m: float,

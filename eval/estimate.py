@@ -262,7 +262,7 @@ def _measurements(pairs, cam: CameraMountConfig, sizes: dict, f_px: float, cfg: 
     for k, (rec, sc) in enumerate(pairs):
         row = {"sequence": rec.sequence, "frame": rec.frame, "t": rec.t, "truth": _truth(rec), "est": None,
                "filtered": None, "status": "no detection", "z": None,
-               "cam_W": np.asarray(rec.T_WC, dtype=float)[:3, 3], "f_px": f_px}
+               "cam_W": np.asarray(rec.T_WC, dtype=float)[:3, 3]}
         rows.append(row)
         det = _chosen(sc)
         if det is None:
@@ -345,7 +345,7 @@ def _run_sequences(inp: _Inputs, cfg: EstimateConfig, progress: bool) -> list[di
         scen = inp.seq_cfgs[seq].scenario
         rows, track, resets = _estimate_sequence(pairs, scen.camera_mount, inp.pads[seq], inp.f_px, cfg, bar)
         for r in rows:
-            _errors(r, cfg)
+            _errors(r, cfg, inp.f_px)
         t0 = pairs[0][0].t
         seqs.append({"sequence": seq, "rows": rows, "track": track, "metrics": _metrics(rows, resets, t0), "t0": t0,
                      "duration_s": pairs[-1][0].t - t0, "deck_z_m": scen.platform.deck_height + TAG_LIFT})
@@ -364,8 +364,9 @@ def _aligned_truth(est, tr) -> np.ndarray:
     return np.array([*tr["p_W"], float(wrap_angle(th)), v, tr["omega"], tr["v_z"]])
 
 
-def _errors(row, cfg: EstimateConfig) -> None:
-    """Add error terms to a frame row (in place)."""
+def _errors(row, cfg: EstimateConfig, f_px: float) -> None:
+    """Add error terms to a frame row (in place); ``f_px``: the dataset's focal length (for
+    the detector's systematic error in the scored covariance)."""
     e, tr = row["est"], row["truth"]
     if e is not None:
         xt = _aligned_truth(e, tr)
@@ -377,7 +378,7 @@ def _errors(row, cfg: EstimateConfig) -> None:
         row["err_speed"] = abs(e.v) - abs(tr["v"])
         row["err_heading"] = d[3] if abs(tr["v"]) >= cfg.heading_min_speed_mps else None
         P = np.array(e.P, dtype=float)   # plus the detector's systematic error, which no update reveals
-        P[:3, :3] += detector_bias_covariance(e.p_W - row["cam_W"], row["f_px"], cfg.noise)
+        P[:3, :3] += detector_bias_covariance(e.p_W - row["cam_W"], f_px, cfg.noise)
         nees, nees_pos = normalised_squared(d, P), normalised_squared(d[:3], P[:3, :3])
         row["nees_states"] = d * d / np.diag(P)
         row["nees"] = nees if math.isfinite(nees) else None

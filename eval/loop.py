@@ -354,9 +354,15 @@ class LoopResult:
 
 
 def world_state(cfg: LandConfig, t: float, ps: _motion.PlatformState, q: _plant.QuadState,
-                T_WC: np.ndarray) -> WorldState:
+                T_WC: np.ndarray | None = None, gimbal: _plant.GimbalState | None = None) -> WorldState:
     """The renderer's WorldState at loop time ``t`` [s] from the simulated platform and quadrotor
-    (``t`` is the loop's clock, which the platform's accumulated ``ps.t`` matches to rounding)."""
+    (``t`` is the loop's clock, which the platform's accumulated ``ps.t`` matches to rounding).
+    ``T_WC``: the camera pose; None: the camera on the true gimbal of ``q`` (``gimbal``, the
+    joints' true state, computed from the plant when not given)."""
+    if T_WC is None:
+        if gimbal is None:
+            gimbal = _plant.gimbal_state(q.R_WB, cfg.gimbal)
+        T_WC = _plant.camera_pose(q.T_WB, gimbal, cfg.scenario.camera_mount)
     T_WP = frames.make_T(frames.rot_z(ps.theta), [ps.x, ps.y, 0.0])
     deck = cfg.scenario.platform.deck_height
     T_WF = T_WP @ frames.make_T(R_PF, [0.0, 0.0, deck + TAG_LIFT])
@@ -389,9 +395,7 @@ class RecentTruth:
             if dt > 0.0:
                 ps = _motion.advance(cfg.scenario.platform.motion, ps, dt, substep=dt)
                 q = dataclasses.replace(q, t=t_k + dt, p_W=q.p_W + q.v_W * dt)
-            gimbal = _plant.gimbal_state(q.R_WB, cfg.gimbal)
-            T_WC = _plant.camera_pose(q.T_WB, gimbal, cfg.scenario.camera_mount)
-            out.append(world_state(cfg, t_k + dt, ps, q, T_WC))
+            out.append(world_state(cfg, t_k + dt, ps, q))
         return out
 
 
@@ -550,10 +554,7 @@ class ClosedLoop:
     def sense(self, t: float, gimbal: _plant.GimbalState | None = None) -> CameraFrame:
         """Capture the frame at ``t`` from the true world (``gimbal``: the joints' true state
         at ``t``, computed from the plant when not given)."""
-        if gimbal is None:
-            gimbal = _plant.gimbal_state(self.q.R_WB, self.cfg.gimbal)
-        T_WC = _plant.camera_pose(self.q.T_WB, gimbal, self.cfg.scenario.camera_mount)
-        st = world_state(self.cfg, t, self.ps, self.q, T_WC)
+        st = world_state(self.cfg, t, self.ps, self.q, gimbal=gimbal)
         seed = int(np.random.SeedSequence([self.cfg.seed, self.n_frames]).generate_state(1, dtype=np.uint32)[0])
         self.world = st
         frame = (self.camera.capture(st, seed) if self.recent is None

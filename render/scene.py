@@ -219,7 +219,7 @@ class SceneRenderer:
         W, H = self.lens.render_size if distorts else (self.camera.width_px, self.camera.height_px)
         scene = {
             "type": "scene",
-            "integrator": self._integrator(),
+            "integrator": {"type": "path", "max_depth": self.render_cfg.max_depth},
             "sensor": {
                 "type": "perspective",
                 "fov": self.lens.render_fov_deg() if distorts else self.camera.fov_deg,
@@ -281,12 +281,6 @@ class SceneRenderer:
                      "bsdf_1": self._surface("neutral3.5")} if part.material == "asphalt" else self._surface(part.material))
             out[part.name] = self._mesh(part.name, part.mesh, bsdf)
         return out
-
-    def _integrator(self) -> dict:
-        """The path integrator (the denoiser's guides come from a separate ``aov`` render,
-        :meth:`_guides`: primary hits only, ~2 ms at 320x240, where wrapping the path
-        integrator in ``aov`` doubled the frame's cost)."""
-        return {"type": "path", "max_depth": self.render_cfg.max_depth}
 
     def _emitters(self) -> dict:
         """The emitter dicts of this scenario (plain data), built once: the scene and the
@@ -442,7 +436,9 @@ class SceneRenderer:
 
     def _guides(self, seed: int, spp: int) -> np.ndarray | None:
         """The denoiser's albedo and shading-normal guides (Hr, Wr, 6) at the current pose,
-        from the ``aov`` integrator at the colour render's spp; None without a denoiser."""
+        from a separate ``aov`` render at the colour render's spp (primary hits only, ~2 ms
+        at 320x240; wrapping the path integrator in ``aov`` doubled the frame's cost);
+        None without a denoiser."""
         if self._aov is None:
             return None
         g = self.mi.render(self.scene, integrator=self._aov, seed=(int(seed) ^ _GUIDE_SEED) & 0xFFFFFFFF, spp=spp)

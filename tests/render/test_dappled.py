@@ -103,16 +103,13 @@ def test_the_dappled_scenario_lands_with_its_final_descent_in_dappled_shade():
     descends from 1.5 to 0.6 m (lower, its own shadow joins in), and it lands on the deck."""
     from alight.eval.land import load_scenario
     from alight.eval.loop import ClosedLoop, world_state
-    from alight.scenes import plant
-
     cfg = load_scenario("dappled")
     loop = ClosedLoop(cfg)
     r = loop.camera.renderer
     shade = []
     while loop.tick():
         if loop.step_index % 20 == 0 and 0.6 < loop.q.p_W[2] - loop.tag_z < 1.5:
-            T_WC = plant.camera_pose(loop.q.T_WB, plant.gimbal_state(loop.q.R_WB), cfg.scenario.camera_mount)
-            st = world_state(cfg, loop.t, loop.ps, loop.q, T_WC)
+            st = world_state(cfg, loop.t, loop.ps, loop.q)
             r.set_state(st)
             shade.append(r.shadow_fraction(st, r.design.tags[0]))
     res = loop.result(0.0)
