@@ -459,9 +459,11 @@ class ClosedLoop:
         self.ekf = TargetEKF(dataclasses.replace(cfg.ekf, q_frame=(cfg.ekf.q_frame[0] + qh, cfg.ekf.q_frame[1] + qz)))
         self.poses = PoseHistory()
         self.recent = None   # the true world's last steps, for a rendered camera's motion blur
-        if getattr(self.camera, "rendered", False) and cfg.camera.motion_blur_subframes > 0:
-            sens = cfg.camera.sensor
-            self.recent = RecentTruth(cfg, max(sens.exposure_max_s, sens.exposure_time_s) + 2.0 / cfg.rates.physics_hz)
+        cam = cfg.camera
+        if getattr(self.camera, "rendered", False) and (cam.motion_blur_subframes > 0 or cam.row_readout_s > 0):
+            sens = cam.sensor
+            exposure = max(sens.exposure_max_s, sens.exposure_time_s) if cam.motion_blur_subframes > 0 else 0.0
+            self.recent = RecentTruth(cfg, exposure + cam.row_readout_s * cam.height_px + 2.0 / cfg.rates.physics_hz)
         if planner is not None and planner.cfg != cfg.planner:
             raise ValueError("ClosedLoop: the given planner was built for another PlannerConfig")
         self.planner = planner if planner is not None else Planner(cfg.planner)

@@ -59,9 +59,19 @@ class CameraConfig:
     motion_blur_subframes: int = param(0, ge=0, le=64,
                                        doc="motion blur: average this many sub-frame renders spread over the "
                                            "exposure time (0 = off; costs that many renders per frame)")
+    row_readout_s: float = param(0.0, ge=0.0, le=1e-3,
+                                 doc="rolling shutter: time between the captures of consecutive rows [s] "
+                                     "(0 = global shutter; e.g. 30 ms over 480 rows = 6.25e-5): render/shutter.py")
+    rolling_shutter_bands: int = param(16, ge=1, le=8192,
+                                       doc="rolling shutter: bands of rows rendered each at its own capture time "
+                                           "(a row's image time is off by at most (rows per band - 1) / 2 row "
+                                           "readouts; height_px = every row; costs one render call per band)")
     sensor: SensorConfig = field(default_factory=SensorConfig)
 
     def __post_init__(self):
+        if self.rolling_shutter_bands > self.height_px:
+            raise ValueError(f"rolling_shutter_bands {self.rolling_shutter_bands} > height_px {self.height_px}: "
+                             "at most one band per row")
         if self.model == "spectral" and self.sensitivities == "narrowband":
             r, g, b = self.narrowband_peaks_nm
             if not r > g > b:
@@ -153,18 +163,23 @@ class Lens:
     def render_fov_deg(self) -> float:
         return math.degrees(2.0 * math.atan((self.render_size[0] / 2.0) / self.K[0, 0]))
 
-    def apply(self, pinhole: np.ndarray) -> np.ndarray:
+    def apply(self, pinhole: np.ndarray, rows: tuple[int, int] | None = None) -> np.ndarray:
         """Delivered-geometry linear image (H, W, C) float32 from the pinhole render
-        (Hr, Wr, C): distortion by bilinear resampling, then vignetting."""
+        (Hr, Wr, C): distortion by bilinear resampling, then vignetting. ``rows`` (a, b):
+        only delivered rows [a, b) (a rolling-shutter band), (b - a, W, C)."""
         import cv2
 
+        a, b = rows if rows is not None else (0, self.size[1])
         img = np.ascontiguousarray(pinhole, dtype=np.float32)
         if self.distorts:
-            img = cv2.remap(img, self.map_x, self.map_y, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            img = cv2.remap(img, self.map_x[a:b], self.map_y[a:b], interpolation=cv2.INTER_LINEAR,
+                            borderMode=cv2.BORDER_REPLICATE)
             if img.ndim == 2:  # pragma: no cover - single-channel callers
                 img = img[..., None]
+        elif rows is not None:
+            img = img[a:b]
         if self.gain is not None:
-            img = img * self.gain[..., None]
+            img = img * self.gain[a:b, :, None]
         return img
 
     def distort(self, uv: np.ndarray) -> np.ndarray:

@@ -55,9 +55,10 @@ from ..runtime.executor import ExecutorConfig, Task, TaskOutcome, run_tasks, wor
 from ..scenes import tags as _tags
 from ..scenes.scenario import ScenarioConfig, WorldState, pad_design, world_states
 from ..scenes.sun import cloud_active, sun_cloud_factor
-from .camera import CameraConfig, intrinsics, lens_meta, make_lens, tag_view
+from .camera import MIN_DEPTH_M, CameraConfig, TagView, intrinsics, lens_meta, make_lens, project, tag_view
 from .manifest import SCHEMA_VERSION, FrameRecord, TagTruth, read_frames
 from .scene import RenderConfig, check_sun_for_camera
+from .shutter import shutter_meta
 from .sensor import (RGB_BANDWIDTH_NM, RGB_CHANNEL_NM, SensorState, delivered_entry, delivered_linear,
                      electrons_per_unit_s, sensor_label, sensor_meta)
 from .spectral import DEFAULT_CAMERA, camera_sensitivities, resolve_camera_name
@@ -236,15 +237,21 @@ def tag_truths(renderer, st: WorldState) -> tuple[TagTruth, ...]:
     With a distorting lens (``renderer.lens``) the corners are distorted as the image is
     (``corners_px``), the pinhole ones kept as ``corners_undistorted_px``; a tag is in
     frame when its distorted corners are inside the image and its pinhole corners inside
-    the region the lens maps into it (the polynomial model folds far points back)."""
+    the region the lens maps into it (the polynomial model folds far points back). With
+    a rolling shutter (``camera.row_readout_s`` > 0) the corners are the per-row
+    projection (:func:`_rolling_views`, ``corners_model`` says so); the pose ``T_CF``,
+    visibility and shadow fraction stay those at the frame's time."""
     size = (renderer.camera.width_px, renderer.camera.height_px)
     lens = getattr(renderer, "lens", None)
     distorts = lens is not None and lens.distorts
+    rolling = renderer.camera.row_readout_s > 0.0
     T_CW = np.linalg.inv(st.T_WC)
+    rolling_views = _rolling_views(renderer, st) if rolling else None
     out = []
     for level, spec in enumerate(renderer.design.tags):
         T_CF = T_CW @ st.T_WF
-        view = tag_view(renderer.K, size, _tags.tag_corners_F(spec) @ T_CF[:3, :3].T + T_CF[:3, 3], lens)
+        p_C = _tags.tag_corners_F(spec) @ T_CF[:3, :3].T + T_CF[:3, 3]
+        view = rolling_views[level] if rolling else tag_view(renderer.K, size, p_C, lens)
         corners, pinhole, in_frame, side = view.corners_px, view.pinhole_px, view.in_frame, view.side_px
         front = corners is not None
         vis = renderer.visible_fraction(st, spec) if in_frame else 0.0
@@ -254,8 +261,48 @@ def tag_truths(renderer, st: WorldState) -> tuple[TagTruth, ...]:
             T_CF=_mat(T_CF), in_frame=in_frame, visible=bool(in_frame and vis >= 0.99), visible_fraction=vis,
             side_px=side, shadow_fraction=renderer.shadow_fraction(st, spec),
             corners_undistorted_px=[[float(u), float(v)] for u, v in pinhole] if (distorts and front) else None,
+            corners_model=ROLLING_CORNERS if rolling else None,
         ))
     return tuple(out)
+
+
+#: TagTruth.corners_model of a rolling-shutter dataset's corners.
+ROLLING_CORNERS = "rolling shutter: per-row projection (render.shutter.rolling_corners)"
+
+
+def _rolling_views(renderer, st: WorldState) -> list[TagView]:
+    """Every tag level's :class:`TagView` under the camera's rolling shutter: each corner
+    where it is when its own row is captured (dataset rows timed from the frame's centre
+    row, clamped at t = 0; render/shutter.py)."""
+    from .shutter import gt_sample_rows, rolling_corners, row_offsets_s
+
+    cam, lens = renderer.camera, renderer.lens
+    distorts = lens is not None and lens.distorts
+    W, H = cam.width_px, cam.height_px
+    rows = gt_sample_rows(H)
+    states = world_states(renderer.scenario,
+                          np.maximum(st.t + row_offsets_s(rows, H, cam.row_readout_s, "centre"), 0.0))
+    out = []
+    for spec in renderer.design.tags:
+        corners_F = _tags.tag_corners_F(spec)
+        uv = np.full((len(rows), 4, 4), np.nan)
+        for k, w in enumerate(states):
+            T_CF = np.linalg.inv(w.T_WC) @ w.T_WF
+            p_C = corners_F @ T_CF[:3, :3].T + T_CF[:3, 3]
+            if bool(np.all(p_C[:, 2] > MIN_DEPTH_M)):
+                pin = project(renderer.K, p_C)
+                uv[k] = np.concatenate([lens.distort(pin) if distorts else pin, pin], axis=1)
+        uvp = rolling_corners(uv, rows)
+        if uvp is None:
+            out.append(TagView(None, None, False, 0.0))
+            continue
+        corners, pinhole = uvp[:, :2], uvp[:, 2:]
+        in_frame = bool(np.all((corners >= -0.5) & (corners <= np.array([W - 0.5, H - 0.5]))))
+        if in_frame and distorts:
+            in_frame = bool(np.all(lens.reaches_image(pinhole)))
+        side = float(np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
+        out.append(TagView(corners, pinhole, in_frame, side))
+    return out
 
 
 def frame_record(renderer, seq: Sequence, k: int, st: WorldState, seed: int, exposure: float,
@@ -376,15 +423,46 @@ class SequenceCamera:
         simulated flight, over an exposure that ENDS at ``st.t`` (the flight cannot see
         its future)."""
         n = self.cam.motion_blur_subframes
+        if self.cam.row_readout_s > 0.0:
+            return self._rolling(st, seed, state, spp, states_at)
         if n <= 0:
             return self.renderer.render(st, seed, spp)
-        te = self.exposure_time_s(state)
-        if states_at is None:
-            times = np.maximum(st.t + ((np.arange(n) + 0.5) / n - 0.5) * te, 0.0)
-            subs = world_states(self.renderer.scenario, times)
-        else:
-            subs = states_at(st.t - te + (np.arange(n) + 0.5) / n * te)
-        return self.renderer.render_exposure(st, subs, seed, spp)
+        return self.renderer.render_exposure(st, self._exposure_states(st.t, state, states_at), seed, spp)
+
+
+    def _exposure_times(self, t, state: SensorState | None, clamp: bool) -> np.ndarray:
+        """(len(t), n) the sub-frame times of exposures at frame times ``t`` (see
+        :meth:`linear`: centred on t and clamped at 0 for a dataset, ``clamp``; ending at
+        t for the closed loop); one column, t itself, without motion blur."""
+        n, te = self.cam.motion_blur_subframes, self.exposure_time_s(state)
+        t = np.asarray(t, dtype=float)[:, None]
+        if n <= 0:
+            return np.maximum(t, 0.0) if clamp else t
+        if clamp:
+            return np.maximum(t + ((np.arange(n) + 0.5) / n - 0.5) * te, 0.0)
+        return t - te + (np.arange(n) + 0.5) / n * te
+
+    def _exposure_states(self, t: float, state: SensorState | None, states_at=None) -> list:
+        """The sub-frame states of the exposure at ``t`` (:meth:`_exposure_times`)."""
+        times = self._exposure_times([t], state, clamp=states_at is None)[0]
+        return world_states(self.renderer.scenario, times) if states_at is None else states_at(times)
+
+    def _rolling(self, st: WorldState, seed: int, state, spp, states_at) -> np.ndarray:
+        """A rolling-shutter frame (render/shutter.py): each band at its centre row's
+        time, the row reference the frame's centre (datasets) or its last row (the
+        closed loop, ``states_at`` given)."""
+        from .shutter import DENOISE_CONTEXT_ROWS, row_bands, row_offsets_s
+
+        r, cam = self.renderer, self.cam
+        ctx = DENOISE_CONTEXT_ROWS if r.render_cfg.denoise != "none" else 0
+        bands = row_bands(cam.height_px, cam.rolling_shutter_bands, r.lens, r.render_size[1], ctx)
+        ref = "centre" if states_at is None else "last"
+        t_bands = st.t + row_offsets_s([b.centre_row for b in bands], cam.height_px, cam.row_readout_s, ref)
+        times = self._exposure_times(t_bands, state, clamp=states_at is None)      # (bands, n), increasing
+        flat = (world_states(r.scenario, times.ravel()) if states_at is None    # one pass over the trajectory
+                else states_at(times.ravel()))
+        k = times.shape[1]
+        return r.render_rolling(st, [(b, flat[i * k:(i + 1) * k]) for i, b in enumerate(bands)], seed, spp)
 
     def deliver(self, linear: np.ndarray, state: SensorState | None, rng: np.random.Generator) -> Delivered:
         if not self.physical:  # the ideal camera: 8-bit sRGB only
@@ -566,7 +644,8 @@ def camera_label(cam: CameraConfig) -> str:
     parts = [sensor_label(cam.sensor.model, cam.sensor.exposure, cam.sensor.bit_depth),
              f"spectral {cam.sensitivities}" if cam.model == "spectral" else "",
              "lens distortion" if lens is not None and lens.distorts else "",
-             "vignetting" if cam.vignetting > 0 else ""]
+             "vignetting" if cam.vignetting > 0 else "",
+             f"rolling shutter {cam.row_readout_s * 1e6:g} us/row" if cam.row_readout_s > 0 else ""]
     return ", ".join(p for p in parts if p)
 
 
@@ -581,6 +660,7 @@ def camera_meta(cam: CameraConfig) -> dict:
            "camera_model": cam.model, "lens": lens_meta(cam),
            "sensor": sensor_meta(cam.sensor, camera_responsivity(cam) if cam.sensor.model == "physical" else None),
            "motion_blur_subframes": cam.motion_blur_subframes,
+           "shutter": shutter_meta(cam.height_px, cam.row_readout_s, cam.rolling_shutter_bands),
            # The RGB renderer has no spectral channel sensitivities, so no peak
            # wavelengths: detectors estimate the invariant's a from the images.
            "channel_peaks_nm": None, "alpha": None, "sensitivities": None}

@@ -31,7 +31,9 @@ class TagTruth:
     ``shadow_fraction``: fraction of the printed tag area in the sun's shadow, from
     occlusion rays (not pixels). With a distorting lens ``corners_px`` are the
     distorted corners (as delivered) and ``corners_undistorted_px`` the ideal pinhole
-    ones; without one the latter is None and not written."""
+    ones; without one the latter is None and not written. ``corners_model``: how the
+    corners were projected when not at the frame's time alone (a rolling shutter:
+    ``render.shutter.rolling_corners``); None (not written): at the frame's time."""
 
     family: str
     tag_id: int
@@ -45,6 +47,7 @@ class TagTruth:
     side_px: float
     shadow_fraction: float
     corners_undistorted_px: list | None = None
+    corners_model: str | None = None
 
     def corners(self) -> np.ndarray | None:
         return None if self.corners_px is None else np.asarray(self.corners_px, dtype=float)
@@ -76,7 +79,7 @@ class FrameRecord:
     png16: str | None = None
 
     _OPTIONAL = ("sensor", "png16")
-    _TAG_OPTIONAL = ("corners_undistorted_px",)
+    _TAG_OPTIONAL = ("corners_undistorted_px", "corners_model")
 
     def to_json(self) -> str:
         d = asdict(self)

@@ -55,6 +55,7 @@ _LUMA = np.array([0.2126, 0.7152, 0.0722])
 _GUIDE_SEED = 0x5A5A5A5A   # the denoiser's guide render: its own sample stream
 _SKY_PASS_SEED = 0x5BD1E995
 _SUBFRAME_SEED = 0x9E3779B1
+_BAND_SEED = 0x7FEB352D    # rolling-shutter bands: each band its own sample stream
 
 
 @dataclass(frozen=True, eq=False)
@@ -216,7 +217,7 @@ class SceneRenderer:
         # With barrel distortion the pinhole image is rendered with a margin (same focal
         # length, wider field): render/camera.py Lens.
         distorts = self.lens is not None and self.lens.distorts
-        W, H = self.lens.render_size if distorts else (self.camera.width_px, self.camera.height_px)
+        W, H = self.render_size
         scene = {
             "type": "scene",
             "integrator": {"type": "path", "max_depth": self.render_cfg.max_depth},
@@ -468,6 +469,12 @@ class SceneRenderer:
         exposure), each with its own seed derived from ``seed``; the scene is left at ``st``
         (the frame's mid-exposure pose, for the ground truth). Costs len(sub_states) renders
         (and one denoise of their mean, with the mean of their guides)."""
+        color, guides = self._mean_render(sub_states, seed, spp)
+        self.set_state(st)
+        return self._finish(color, guides)
+
+    def _mean_render(self, sub_states, seed: int, spp: int | None) -> tuple[np.ndarray, np.ndarray | None]:
+        """The mean pinhole render (and guides) over ``sub_states``, one seed each."""
         acc = gacc = None
         for j, sub in enumerate(sub_states):
             self.set_state(sub)
@@ -475,9 +482,54 @@ class SceneRenderer:
             acc = img.astype(np.float64) if acc is None else acc + img
             if g is not None:
                 gacc = g.astype(np.float64) if gacc is None else gacc + g
-        self.set_state(st)
         n = len(sub_states)
-        return self._finish((acc / n).astype(np.float32), None if gacc is None else (gacc / n).astype(np.float32))
+        return (acc / n).astype(np.float32), None if gacc is None else (gacc / n).astype(np.float32)
+
+    def render_rolling(self, st: WorldState, band_states, seed: int, spp: int | None = None) -> np.ndarray:
+        """Rolling shutter (render/shutter.py): ``band_states`` pairs each
+        :class:`~alight.render.shutter.RowBand` with the states it is rendered at (its
+        row's capture instant, or the sub-frames of its row's exposure). Each band renders
+        the film rows it needs (a Mitsuba crop) with its own seed, is denoised alone (if
+        configured, with its context rows) and goes through the lens alone; the scene is
+        left at ``st`` with the full film. Linear radiance (H, W, 3) float32."""
+        W, H = self.camera.width_px, self.camera.height_px
+        Wr, Hr = self.render_size
+        out = np.zeros((H, W, 3), dtype=np.float32)
+        try:
+            for i, (band, subs) in enumerate(band_states):
+                pa, pb = band.render_rows
+                self._set_crop(pa, pb)
+                color, guides = self._mean_render(subs, (int(seed) + (i + 1) * _BAND_SEED) & 0xFFFFFFFF, spp)
+                if guides is not None:
+                    from .denoise import denoise
+
+                    color = denoise(color, guides[..., :3], guides[..., 3:], self.render_cfg.denoise_quality)
+                a, b = band.rows
+                if self.lens is None:
+                    out[a:b] = color[a - pa:b - pa]
+                else:
+                    buf = np.zeros((Hr, Wr, color.shape[2]), dtype=np.float32)
+                    buf[pa:pb] = color
+                    out[a:b] = self.lens.apply(buf, rows=(a, b))
+        finally:
+            self._set_crop(0, Hr)
+            self.set_state(st)
+        return out
+
+    @property
+    def render_size(self) -> tuple[int, int]:
+        """(Wr, Hr) [px]: the pinhole image Mitsuba renders (with a distorting lens's margin)."""
+        if self.lens is not None and self.lens.distorts:
+            return self.lens.render_size
+        return self.camera.width_px, self.camera.height_px
+
+    def _set_crop(self, row0: int, row1: int) -> None:
+        """Render only film rows [row0, row1) (every column) from now on."""
+        mi, p = self.mi, self.params
+        Wr, _ = self.render_size
+        p["sensor.film.crop_size"] = mi.ScalarVector2u(Wr, row1 - row0)
+        p["sensor.film.crop_offset"] = mi.ScalarPoint2u(0, row0)
+        p.update()
 
     # ------------------------------------------------------------ exposure
     def metering_exposure(self) -> float:

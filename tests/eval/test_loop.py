@@ -412,6 +412,42 @@ def test_motion_blur_in_the_loop_samples_the_flight_over_an_exposure_ending_at_t
         np.testing.assert_allclose([s[1] for s in subs], x0 + v * ts, atol=1e-9)
 
 
+def test_rolling_shutter_in_the_loop_times_each_band_by_its_row_ending_at_the_frame():
+    """camera.row_readout_s in the closed loop (with motion blur): each band of rows is
+    rendered from the simulated flight at its own row's exposure, the bottom row's ending
+    at the frame's time (rows above it earlier by a row readout each), the platform where
+    it truly was; the flight still detects its tag in >= 80% of the frames."""
+    from alight.config import replace_path
+
+    readout = 1e-4
+    cfg = load_scenario("default")
+    for key, value in (("camera", {"width_px": 320, "height_px": 240, "fov_deg": 70.0, "motion_blur_subframes": 2,
+                                   "row_readout_s": readout, "rolling_shutter_bands": 6}),
+                       ("render.spp", 1), ("max_time_s", 0.4)):
+        cfg = replace_path(cfg, key, from_dict(type(cfg.camera), value) if key == "camera" else value)
+    loop = ClosedLoop(cfg)
+    assert "rolling shutter 100 us/row" in loop.camera.label
+    r = loop.camera.renderer
+    seen, real = [], r.render_rolling
+
+    def spy(st, band_states, seed, spp=None):
+        seen.append((st.t, [(b.centre_row, [(s.t, s.platform.x) for s in subs]) for b, subs in band_states]))
+        return real(st, band_states, seed, spp)
+
+    r.render_rolling = spy
+    res = loop.run()
+    assert len(seen) >= 7 and res.n_detections >= 0.8 * res.n_frames
+    x0, v = cfg.scenario.platform.motion.start_xy[0], cfg.scenario.platform.motion.speed
+    for t, bands in seen[2:]:                             # (the first frames reach back before t = 0)
+        assert [c for c, _ in bands] == [19.5, 59.5, 99.5, 139.5, 179.5, 219.5]
+        for centre_row, subs in bands:
+            ts = np.array([s[0] for s in subs])
+            te = (ts[-1] - ts[0]) * 2                         # sub-frames at (j + 0.5) / 2 of it
+            end = t - (239 - centre_row) * readout
+            np.testing.assert_allclose(ts, end - te + (np.arange(2) + 0.5) / 2 * te, atol=1e-12)
+            np.testing.assert_allclose([s[1] for s in subs], x0 + v * ts, atol=1e-9)
+
+
 def test_the_spectral_camera_flies_in_the_closed_loop():
     """camera.model = 'spectral' in the loop (Nikon D5100 sensitivities, the full sunsky):
     frames are rendered spectrally, named so, and the tag is detected in them; the
