@@ -471,7 +471,9 @@ def _add_land(sub) -> None:
                                     "estimated by the EKF; the planner and controllers fly the quadrotor onto the moving "
                                     "platform. `alight land --scenario default --out runs/demo`. Exit status 0 if it "
                                     "landed, 1 if not.")
-    la.add_argument("--scenario", default="default", help="built-in scenario (presets/land-*.toml): default, fast-geometric")
+    scenarios = sorted(p.stem[len("land-"):] for p in (Path(__file__).resolve().parent / "presets").glob("land-*.toml"))
+    la.add_argument("--scenario", default="default",
+                    help=f"built-in scenario (presets/land-*.toml): {', '.join(scenarios)}")
     la.add_argument("--config", help="scenario TOML file instead of --scenario")
     _add_out_and_quiet(la, "run folder (default runs/<scenario>)")
     la.add_argument("--camera", choices=["rendered", "geometric"],

@@ -97,21 +97,10 @@ def test_dappled_shadow_fraction_against_brute_force_occlusion_sampling():
 
 
 @pytest.mark.slow
-def test_the_dappled_scenario_lands_with_its_final_descent_in_dappled_shade():
+def test_the_dappled_scenario_lands_with_its_final_descent_in_dappled_shade(fly_with_descent_shade):
     """`alight land --scenario dappled` (rendered, ~20 s): the tag lies in the leaves'
     dappled shade (shadow fraction 0.2-0.9, neither lit nor shaded) while the quadrotor
     descends from 1.5 to 0.6 m (lower, its own shadow joins in), and it lands on the deck."""
-    from alight.eval.land import load_scenario
-    from alight.eval.loop import ClosedLoop, world_state
-    cfg = load_scenario("dappled")
-    loop = ClosedLoop(cfg)
-    r = loop.camera.renderer
-    shade = []
-    while loop.tick():
-        if loop.step_index % 20 == 0 and 0.6 < loop.q.p_W[2] - loop.tag_z < 1.5:
-            st = world_state(cfg, loop.t, loop.ps, loop.q)
-            r.set_state(st)
-            shade.append(r.shadow_fraction(st, r.design.tags[0]))
-    res = loop.result(0.0)
+    res, shade = fly_with_descent_shade("dappled")
     assert res.status == "touchdown" and res.touchdown.failure_mode is None
     assert shade and 0.2 < min(shade) and max(shade) < 0.9, shade

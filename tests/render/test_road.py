@@ -75,3 +75,19 @@ def test_a_pickup_cab_shades_its_bed_when_the_sun_is_low_ahead():
     r3, st3, _ = _render("pickup", True, sun_az=270.0, el=25.0)
     r3.set_state(st3)
     assert ahead > 0.3 and r2.shadow_fraction(st2, spec_of(r2)) == 0.0 and r3.shadow_fraction(st3, spec_of(r3)) == 0.0
+
+
+@pytest.mark.slow
+def test_the_road_pickup_scenario_lands_with_the_cabs_shadow_edge_across_the_tag(fly_with_descent_shade):
+    """`alight land --scenario road-pickup` (rendered, ~10 s): on the pickup's bed the cab's
+    hard shadow edge crosses the tag (shadow fraction 0.54 from the cab alone, rising to
+    ~0.9 as the quadrotor's own shadow joins low down: never lit, never fully shaded)
+    while the quadrotor descends from 1.5 to 0.6 m, and the invariant detector on the
+    blue/green tag lands it on the deck."""
+    from alight.eval.land import load_scenario
+
+    cfg = load_scenario("road-pickup")
+    assert cfg.scenario.platform.body == "pickup" and cfg.scenario.road.enabled
+    res, shade = fly_with_descent_shade("road-pickup")
+    assert res.status == "touchdown" and res.touchdown.failure_mode is None
+    assert shade and 0.3 < min(shade) and max(shade) < 0.95, shade
