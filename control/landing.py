@@ -121,12 +121,18 @@ class LandingController:
     where ``error_W = p_ref - p`` (3,) [m] is what the mission's abort check uses.
     """
 
-    def __init__(self, plan: Plan, cfg: LandingConfig = LandingConfig()):
+    def __init__(self, plan: Plan, cfg: LandingConfig = LandingConfig(), integral_accel=None):
         if not plan.success:
             raise ValueError(f"LandingController: the plan failed ({plan.reason}); keep tracking instead")
         self.cfg = cfg
         self.plan = plan
         self._pc = PositionController(cfg.position)
+        if integral_accel is not None:   # the tracker's held-off disturbance (wind): a bumpless hand-over
+            self._pc.preload(integral_accel)
+
+    def integral_accel(self) -> np.ndarray:
+        """(3,) [m/s^2]: the position PID's integral terms now (hand back on a go-around)."""
+        return self._pc.integral_accel()
 
     def set_plan(self, plan: Plan) -> None:
         """Switch to a re-plan; a failed plan raises ValueError and the current one is kept."""

@@ -198,7 +198,9 @@ def _track_step(s: MissionState, inp: MissionInput, cfg: MissionConfig, unseen: 
     t, err = float(inp.t), inp.position_error
     tracked = t - s.mode_since
     if tracked >= cfg.tracking_time_s - _EPS and s.attempts < cfg.max_landing_attempts:
-        if math.isfinite(err) and err <= cfg.land_start_error_m:
+        # ... and only with the tag in view now (seen within detection_gap_s): a landing begun
+        # on an estimate the camera has stopped confirming went around at once.
+        if math.isfinite(err) and err <= cfg.land_start_error_m and unseen <= cfg.detection_gap_s + _EPS:
             return replace(_enter(s, "land", t), attempts=s.attempts + 1), (
                 f"tracked for {tracked:.2f} s (>= {cfg.tracking_time_s:.2f} s), error {err:.2f} m <= "
                 f"{cfg.land_start_error_m:.2f} m; landing attempt {s.attempts + 1} of {cfg.max_landing_attempts}")

@@ -41,6 +41,7 @@ kd = 2.2, ki = 0.15 left 7 cm after 10 s, and 1 m in the crosswind).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -142,13 +143,16 @@ def pid_step(state: PIDState, gains: PIDGains, error, measurement, dt: float, ra
 class TargetState:
     """The landing target as the controllers see it: tag centre ``p_W`` (3,) [m] in
     W, heading ``theta`` [rad], forward speed ``v`` [m/s], yaw rate ``omega``
-    [rad/s], vertical speed ``v_z`` [m/s] (the EKF's state)."""
+    [rad/s], vertical speed ``v_z`` [m/s] (the EKF's state) and forward acceleration
+    ``a`` [m/s^2] (:class:`alight.estimation.acceleration.AlongTrackAcceleration` on the
+    EKF's speed; 0 when unknown)."""
 
     p_W: np.ndarray
     theta: float
     v: float
     omega: float = 0.0
     v_z: float = 0.0
+    a: float = 0.0
 
     def __post_init__(self):
         p = np.array(self.p_W, dtype=float).reshape(3)
@@ -156,15 +160,16 @@ class TargetState:
         object.__setattr__(self, "p_W", p)
 
     @staticmethod
-    def from_estimate(est) -> "TargetState":
+    def from_estimate(est, a: float = 0.0) -> "TargetState":
         """From an :class:`alight.estimation.ekf.TargetEstimate` (or anything with
-        ``p_W, theta, v, omega, v_z``)."""
-        return TargetState(est.p_W, float(est.theta), float(est.v), float(est.omega), float(est.v_z))
+        ``p_W, theta, v, omega, v_z``) and a forward acceleration ``a`` [m/s^2]."""
+        return TargetState(est.p_W, float(est.theta), float(est.v), float(est.omega), float(est.v_z), float(a))
 
     @staticmethod
-    def from_platform(ps, deck_height: float) -> "TargetState":
-        """True target from a :class:`alight.scenes.motion.PlatformState` (tag at the deck top)."""
-        return TargetState((ps.x, ps.y, deck_height), float(ps.theta), float(ps.v), float(ps.omega), 0.0)
+    def from_platform(ps, deck_height: float, a: float = 0.0) -> "TargetState":
+        """True target from a :class:`alight.scenes.motion.PlatformState` (tag at the deck
+        top), with its forward acceleration ``a`` [m/s^2]."""
+        return TargetState((ps.x, ps.y, deck_height), float(ps.theta), float(ps.v), float(ps.omega), 0.0, float(a))
 
     @property
     def e_x(self) -> np.ndarray:
@@ -182,15 +187,36 @@ class TargetState:
 
     @property
     def a_W(self) -> np.ndarray:
-        """Acceleration (3,) [m/s^2] of the unicycle at constant v, omega (centripetal)."""
-        return self.v * self.omega * self.e_y
+        """Acceleration (3,) [m/s^2] of the unicycle: forward ``a e_x`` plus centripetal
+        ``v omega e_y``."""
+        return self.a * self.e_x + self.v * self.omega * self.e_y
 
-    def predict(self, dt: float) -> "TargetState":
+    def predict(self, dt: float, accelerate: bool = False) -> "TargetState":
         """Where the two-wheel (unicycle) model puts the target ``dt`` [s] later: constant
-        speed and turn rate, an exact arc (the EKF's motion model), height at constant v_z."""
+        speed and turn rate, an exact arc (the EKF's motion model), height at constant
+        v_z, and no acceleration (a lost target's search must not run a stale
+        acceleration on). ``accelerate``: the forward acceleration held too (for short,
+        blind horizons), then :meth:`accelerated`."""
         x, y, th = arc_step(float(self.p_W[0]), float(self.p_W[1]), self.theta, self.v, self.omega, dt)
-        return TargetState((x, y, float(self.p_W[2]) + self.v_z * dt), float(frames.wrap_angle(th)), self.v,
-                           self.omega, self.v_z)
+        out = TargetState((x, y, float(self.p_W[2]) + self.v_z * dt), float(frames.wrap_angle(th)), self.v,
+                          self.omega, self.v_z, self.a if accelerate else 0.0)
+        return out.accelerated(dt) if accelerate else out
+
+    def accelerated(self, tau: float) -> "TargetState":
+        """This constant-speed prediction, ``tau`` [s] after the speed was last known, moved
+        by the forward acceleration ``a`` held over ``tau``: along the heading by
+        ``s_a(tau) - v tau`` and at speed ``v(tau)``, where the speed never passes through
+        0 (a braking vehicle stops, it does not reverse; then a = 0). The arc's curvature
+        over the extra displacement is neglected (tau is short)."""
+        v, a, tau = float(self.v), float(self.a), max(0.0, float(tau))
+        if a == 0.0 or tau == 0.0:
+            return self
+        t_stop = -v / a if v * a < 0.0 else math.inf     # decelerating: when it would stop
+        if tau >= t_stop:
+            ds, v1, a1 = v * t_stop + 0.5 * a * t_stop ** 2 - v * tau, 0.0, 0.0
+        else:
+            ds, v1, a1 = 0.5 * a * tau ** 2, v + a * tau, a
+        return TargetState(self.p_W + ds * self.e_x, self.theta, v1, self.omega, self.v_z, a1)
 
     def point_W(self, offset_P) -> np.ndarray:
         """W position of ``offset_P`` (3,) [m] given in P's axes relative to the tag."""
@@ -290,6 +316,28 @@ class PositionController:
     def reset(self) -> None:
         self._xy = pid_init(2)
         self._z = pid_init(1)
+
+    def integral_accel(self) -> np.ndarray:
+        """(3,) [m/s^2] in W: what the integral terms add now (``ki * integral``): the
+        controller's estimate of the steady disturbance it has been holding off (wind,
+        unmodelled drag and thrust)."""
+        return np.concatenate([self.cfg.xy.ki * self._xy.integral, self.cfg.z.ki * self._z.integral])
+
+    def preload(self, a_W) -> None:
+        """Start the integral terms at ``a_W`` (3,) [m/s^2] (another controller's
+        :meth:`integral_accel`, for a bumpless hand-over), within ``i_limit``; an axis
+        without integral action keeps 0."""
+        a = np.asarray(a_W, dtype=float)
+
+        def integral(g: PIDGains, x: np.ndarray) -> np.ndarray:
+            if g.ki <= 0.0:
+                return np.zeros_like(x)
+            if g.i_limit is not None:
+                x = np.clip(x, -g.i_limit, g.i_limit)
+            return x / g.ki
+
+        self._xy = dataclasses.replace(self._xy, integral=integral(self.cfg.xy, a[:2]))
+        self._z = dataclasses.replace(self._z, integral=integral(self.cfg.z, a[2:]))
 
     def update(self, dt: float, p_W, v_W, p_ref_W, v_ref_W, a_ff_W=(0.0, 0.0, 0.0), yaw: float = 0.0,
                max_tilt: float | None = None) -> tuple[AttitudeCommand, np.ndarray]:

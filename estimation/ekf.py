@@ -146,11 +146,15 @@ class EKFConfig:
 
     rate_hz: float = param(200.0, gt=0.0, le=10_000.0,
                            doc="[Hz] predict rate: the 200 Hz estimator loop of the brief/paper")
-    q_v: float = param(0.1, ge=0.0, le=1e4,
+    q_v: float = param(1.0, ge=0.0, le=1e4,
                        doc="[m^2/s^3] forward-acceleration intensity: velocity random walk of "
-                           "sqrt(0.1 * 1 s) = 0.32 m/s per second, i.e. accelerations of ~1-3 m/s^2 "
-                           "sustained for a fraction of a second (the authors used 0.08 on v); "
-                           "bounded above by the 0.2 m/s speed-RMSE target at 20 Hz, 5 cm noise")
+                           "sqrt(1.0 * 1 s) = 1 m/s per second, for a road vehicle that brakes and "
+                           "speeds up (stop-and-go traffic: 2.4 m/s^2 at 6 m/s); 0.1 (the earlier "
+                           "default, near the authors' 0.08 on v) let the speed lag 0.3 m/s behind "
+                           "such a platform, enough to lose the tag (stop-and-go at 6 m/s, geometric: "
+                           "13/20 landed against 20/20), while the speed RMSE on constant-speed "
+                           "platforms rose only 0.09 -> 0.10 m/s (the 0.2 m/s target's bound; "
+                           "bench/RESULTS.md)")
     q_omega: float = param(0.02, ge=0.0, le=1e4,
                            doc="[rad^2/s^3] yaw-acceleration intensity: yaw-rate random walk of "
                                "0.14 rad/s per second (the authors used 0.01 on omega); 0.05 tracks turn "

@@ -63,6 +63,7 @@ from ..control import (AttitudeCommand, LandingConfig, LandingController, Missio
 from ..control.mission import Transition
 from ..control.planner import Plan
 from ..detector.pipeline import DetectorConfig, parse_variant
+from ..estimation.acceleration import AccelerationConfig, AlongTrackAcceleration
 from ..estimation.chain import GimbalAngles, GimbalMount, tag_position_W
 from ..estimation.consistency import normalised_squared
 from ..estimation.ekf import EKFConfig, TargetEKF
@@ -154,6 +155,7 @@ class LandConfig:
                                                        "enabled, draws each frame's latency instead)")
     ekf: EKFConfig = field(default_factory=EKFConfig)
     measurement_noise: MeasurementNoiseConfig = field(default_factory=MeasurementNoiseConfig)
+    acceleration: AccelerationConfig = field(default_factory=AccelerationConfig)
     navigation: NavigationConfig = field(default_factory=NavigationConfig)
     rates: RatesConfig = field(default_factory=RatesConfig)
     plant: _plant.PlantConfig = field(default_factory=_plant.PlantConfig)
@@ -457,6 +459,8 @@ class ClosedLoop:
         # filter carries it as frame motion (estimation.measurement module doc).
         qh, qz = self.own_noise.frame_q()
         self.ekf = TargetEKF(dataclasses.replace(cfg.ekf, q_frame=(cfg.ekf.q_frame[0] + qh, cfg.ekf.q_frame[1] + qz)))
+        self.accel = AlongTrackAcceleration(cfg.acceleration)   # the platform's, from the EKF's speed
+        self.t_last_update: float | None = None   # capture time of the last measurement the EKF accepted
         self.poses = PoseHistory()
         self.recent = None   # the true world's last steps, for a rendered camera's motion blur
         cam = cfg.camera
@@ -622,6 +626,8 @@ class ClosedLoop:
                     ekf.predict_to(t)
                 res = ekf.update(m.t_capture, m.z_W, m.R_W)
                 self.det_since_ctrl = True
+                if res.accepted:
+                    self.t_last_update = max(m.t_capture, self.t_last_update or -math.inf)
                 self.n_gated += res.status == "gated"
                 self.n_too_old += res.status == "too_old"
             if f.fault is not None and f.fault.false_kind is not None:
@@ -641,12 +647,17 @@ class ClosedLoop:
     def decide(self, t: float) -> Decision:
         """Mission mode from the target estimate, then (landing) plan or re-plan."""
         if self.cfg.target_estimate == "truth":
-            target = TargetState.from_platform(self.ps, self.tag_z)
+            # The true target as the flight software's frame has it: moved by the navigation's
+            # own position error now, so the relative geometry is true (what perfect perception
+            # measures from the estimated own position).
+            true = TargetState.from_platform(self.ps, self.tag_z,
+                                             _motion.acceleration(self.cfg.scenario.platform.motion, t))
+            target = dataclasses.replace(true, p_W=true.p_W + (self.own.p_W - self.q.p_W))
             logged = target
             self.det_since_ctrl = True    # perfect perception: the target is always seen
         else:
             logged = self.ekf.estimate()
-            target = TargetState.from_estimate(logged) if logged is not None else None
+            target = self._target_from(t, logged)
         own = self.own   # the flight software knows itself only through its navigation
         if target is not None:
             deck_z = target.p_W[2]
@@ -661,10 +672,24 @@ class ClosedLoop:
         if target is not None and mode != "recover":
             self.last_target = (t, target)
         elif mode == "land" and self.last_target is not None:   # committed, blind: the last estimate, predicted
-            target = self.last_target[1].predict(t - self.last_target[0])
+            target = self.last_target[1].predict(t - self.last_target[0], accelerate=True)
         if mode == "land" and target is not None:
             self._plan(t, target)
         return Decision(t, mode, target, logged)
+
+    def _target_from(self, t: float, est) -> TargetState | None:
+        """The controllers' target from the EKF's estimate ``est`` (None: none): with the
+        forward acceleration (:mod:`alight.estimation.acceleration`, fed only when a
+        measurement corrected the filter since the last control tick) held over the time
+        since the last accepted measurement, which the filter predicts at constant speed."""
+        if est is None:
+            self.accel.reset()
+            return None
+        a = self.accel.update(t, est.v) if self.det_since_ctrl else self.accel.value
+        target = TargetState.from_estimate(est, a)
+        if self.t_last_update is not None:
+            target = target.accelerated(t - self.t_last_update)
+        return target
 
     def _plan(self, t: float, target: TargetState) -> None:
         cfg, q = self.cfg, self.own
@@ -672,7 +697,9 @@ class ClosedLoop:
             plan = self.planner.plan(landing_request(t, q.p_W, q.v_W, target, cfg.landing, self.planner.cfg))
             self.plans.append(plan)
             if plan.success:
-                self.plan, self.land, self.last_plan_t = plan, LandingController(plan, cfg.landing), t
+                # The tracker's integral (the wind and drag it was holding off) carries over.
+                self.plan, self.last_plan_t = plan, t
+                self.land = LandingController(plan, cfg.landing, integral_accel=self.tracker.integral_accel())
             else:  # keep tracking (hovering over the target) and try again next tick
                 self.events.append(LoopEvent(t, "plan failed, tracking instead", plan.reason))
         elif t - self.last_plan_t >= cfg.replan_every_s and t < self.plan.t_end - cfg.replan_every_s:
@@ -694,7 +721,8 @@ class ClosedLoop:
             cmd, _, e = self.land.update(d.t, dt_c, q.p_W, q.v_W, d.target)
             self.err = float(np.linalg.norm(e))
             return cmd
-        if d.mode != "land":
+        if d.mode != "land" and self.land is not None:
+            self.tracker.preload(self.land.integral_accel())   # the disturbance it learnt, handed back
             self.land = None  # a go-around or recovery re-plans from scratch next time
         p_ref, v_ref, a_ff, yaw = self._tracking_reference(d)
         cmd, _ = self.tracker.update(dt_c, q.p_W, q.v_W, p_ref, v_ref, a_ff, yaw=yaw)

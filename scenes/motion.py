@@ -66,6 +66,12 @@ def inputs(cfg: MotionConfig, t: float) -> tuple[float, float]:
     raise ValueError(f"unknown motion profile {cfg.profile!r}")  # pragma: no cover
 
 
+def acceleration(cfg: MotionConfig, t: float, h: float = 1e-4) -> float:
+    """Forward acceleration dv/dt [m/s^2] of the profile at time ``t`` [s] (central
+    difference of :func:`inputs`; the profiles are smooth)."""
+    return (inputs(cfg, t + h)[0] - inputs(cfg, max(t - h, 0.0))[0]) / (t + h - max(t - h, 0.0))
+
+
 def arc_step(x: float, y: float, th: float, v: float, w: float, dt: float) -> tuple[float, float, float]:
     """Exact unicycle step: from (x, y) [m], heading th [rad] at speed v [m/s] and turn
     rate w [rad/s] held for dt [s] (an arc, or a line when w ~ 0)."""

@@ -151,3 +151,15 @@ def test_mission_timers_must_be_ordered():
         MissionConfig(commit_blind_s=0.8)
     with pytest.raises(ValueError, match="lost_timeout_s"):
         MissionConfig(go_around_unseen_s=1.5)
+
+
+def test_a_landing_starts_only_with_the_tag_in_view():
+    """Tracked long enough and close enough, but the tag unseen for 0.3-0.9 s (past the
+    0.25 s detection gap, inside the 1 s lost timeout): keep tracking; the first detection
+    again starts the landing."""
+    m = Mission(CFG)
+    feed(m, 0.0, 1.0)
+    assert feed(m, 1.05, 5.5, position_error=0.2) == "track"
+    assert feed(m, 5.55, 6.45, position_error=0.2, has_detection=False) == "track"
+    assert feed(m, 6.5, 6.5, position_error=0.2) == "land"
+    assert m.log[-1].t == pytest.approx(6.5)

@@ -205,3 +205,43 @@ def test_target_prediction_is_the_two_wheel_arc():
         assert p.theta == pytest.approx(math.atan2(math.sin(math.pi / 2 + ang), math.cos(math.pi / 2 + ang)))
     straight = TargetState((1.0, 2.0, 0.5), 0.0, 5.0).predict(2.0)
     np.testing.assert_allclose(straight.p_W, [11.0, 2.0, 0.5], atol=1e-12)
+
+
+def test_a_braking_target_predicted_with_its_acceleration_stops_and_does_not_reverse():
+    """TargetState.accelerated / predict(accelerate=True): 6 m/s braking at 3 m/s^2 covers
+    6 m in the 2 s to its stop and then stands (not the 4.5 m of 3 s of constant
+    deceleration); speeding up gives v + a t and a t^2 / 2 extra; the plain prediction
+    carries no acceleration."""
+    from alight.control.pid import TargetState
+
+    tg = TargetState((1.0, 2.0, 0.5), 0.5, 6.0, 0.0, 0.0, -3.0)
+    p3 = tg.predict(3.0, accelerate=True)
+    np.testing.assert_allclose(p3.p_W, [1.0 + 6.0 * np.cos(0.5), 2.0 + 6.0 * np.sin(0.5), 0.5], atol=1e-9)
+    assert p3.v == 0.0 and p3.a == 0.0
+    p1 = tg.predict(1.0, accelerate=True)
+    assert p1.v == pytest.approx(3.0) and np.linalg.norm(p1.p_W - tg.p_W) == pytest.approx(4.5)
+    up = TargetState((0.0, 0.0, 0.0), 0.0, 2.0, 0.0, 0.0, 1.0).accelerated(2.0)
+    assert up.v == pytest.approx(4.0) and up.p_W[0] == pytest.approx(2.0)   # the extra a t^2 / 2 only
+    plain = tg.predict(1.0)
+    assert plain.a == 0.0 and plain.v == 6.0
+    np.testing.assert_allclose(tg.a_W, [-3.0 * np.cos(0.5), -3.0 * np.sin(0.5), 0.0])
+
+
+def test_the_integral_hands_over_between_controllers():
+    """PositionController.preload / integral_accel: a controller that held off a steady
+    1.5 m/s^2 disturbance hands it to a fresh one, which then commands the same
+    acceleration at zero error (no bump); the i_limit still applies."""
+    from alight.control.pid import PositionController, PositionControllerConfig
+
+    a = PositionController(PositionControllerConfig())
+    for _ in range(2000):                       # a constant 0.3 m error for 20 s: the integral winds up
+        a.update(0.01, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [0.0, 0.0, 0.0])
+    held = a.integral_accel()
+    assert held[0] == pytest.approx(3.0)        # 0.3 m x 20 s x ki 1.0 = 6, limited to i_limit 3
+    b = PositionController(PositionControllerConfig())
+    b.preload([1.5, -0.5, 0.2])
+    np.testing.assert_allclose(b.integral_accel(), [1.5, -0.5, 0.2])
+    _, acc = b.update(0.01, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    np.testing.assert_allclose(acc, [1.5, -0.5, 0.2], atol=1e-12)
+    b.preload([9.0, 0.0, 0.0])
+    assert b.integral_accel()[0] == pytest.approx(3.0)

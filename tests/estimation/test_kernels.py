@@ -224,7 +224,9 @@ def test_whole_run_backends_agree_and_track_the_truth():
     metas = [r for r in ref if r[0] == "meta"]
     assert metas[-1][3] == 2 and any("lost target" in str(m[4]) for m in metas)
     e = f.estimate()
-    assert e.t == 14.0 and np.linalg.norm(e.p_W - circle(14.0)) < 0.15 and abs(e.v - 10.0) < 0.3
+    # the speed within 3 sigma of the filter's own (q_v = 1: sigma ~0.4 m/s, 4 s after the reset, 5 cm noise)
+    sv = float(np.sqrt(e.P[4, 4]))
+    assert e.t == 14.0 and np.linalg.norm(e.p_W - circle(14.0)) < 0.15 and abs(e.v - 10.0) < 3.0 * sv and sv < 0.6
     np.linalg.cholesky(e.P)
 
 

@@ -464,3 +464,30 @@ def test_the_spectral_camera_flies_in_the_closed_loop():
     assert loop.camera.renderer.spectral and "spectral" in loop.camera.label
     res = loop.run()
     assert res.n_frames >= 9 and res.n_detections >= 0.8 * res.n_frames
+
+
+def test_a_stop_and_go_platform_is_landed_on_with_its_acceleration_fed_forward():
+    """Geometric loop, stop-and-go at 6 m/s (8 s period, up to 2.4 m/s^2): the flight
+    software's acceleration estimate (the slope of the EKF's speed) follows the platform's
+    while it tracks (within 1 m/s^2 wherever |a| > 1.5 m/s^2), and the quadrotor lands on
+    the deck. The same flight with the earlier model (q_v 0.1, no acceleration) loses the
+    tag and never lands (0/20 seeds measured; bench/RESULTS.md)."""
+    from alight.config import replace_path
+    from alight.scenes import motion as _motion
+
+    cfg = load_scenario("default")
+    for k, v in (("camera_mode", "geometric"), ("max_time_s", 30.0), ("scenario.platform.motion.profile", "stop-and-go"),
+                 ("scenario.platform.motion.speed", 6.0)):
+        cfg = replace_path(cfg, k, v)
+    loop = ClosedLoop(cfg)
+    pairs = []
+    while loop.tick():
+        if loop.mission.mode == "track" and loop.step_index % 10 == 0:
+            pairs.append((_motion.acceleration(cfg.scenario.platform.motion, loop.t), loop.accel.value))
+    res = loop.result(0.0)
+    assert res.status == "touchdown" and res.touchdown.success, res.touchdown
+    strong = [(a, e) for a, e in pairs if abs(a) > 1.5]
+    assert len(strong) > 20 and max(abs(a - e) for a, e in strong) < 1.0, strong
+    old = replace_path(replace_path(cfg, "ekf.q_v", 0.1), "acceleration.enabled", False)
+    res_old = ClosedLoop(old).run()
+    assert not (res_old.status == "touchdown" and res_old.touchdown.success), res_old.status
