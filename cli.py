@@ -465,15 +465,19 @@ def _add_estimate(sub) -> None:
     es.set_defaults(func=cmd_estimate)
 
 
+def _preset_names(prefix: str) -> list[str]:
+    """The built-in presets ``presets/<prefix><name>.toml`` by name (for --help, without importing their modules)."""
+    return sorted(p.stem[len(prefix):] for p in (Path(__file__).resolve().parent / "presets").glob(f"{prefix}*.toml"))
+
+
 def _add_land(sub) -> None:
     la = sub.add_parser("land", help="fly a closed-loop landing with Mitsuba in the loop",
                         description="Closed loop: every camera frame rendered by Mitsuba from the true state, detected, "
                                     "estimated by the EKF; the planner and controllers fly the quadrotor onto the moving "
                                     "platform. `alight land --scenario default --out runs/demo`. Exit status 0 if it "
                                     "landed, 1 if not.")
-    scenarios = sorted(p.stem[len("land-"):] for p in (Path(__file__).resolve().parent / "presets").glob("land-*.toml"))
     la.add_argument("--scenario", default="default",
-                    help=f"built-in scenario (presets/land-*.toml): {', '.join(scenarios)}")
+                    help=f"built-in scenario (presets/land-*.toml): {', '.join(_preset_names('land-'))}")
     la.add_argument("--config", help="scenario TOML file instead of --scenario")
     _add_out_and_quiet(la, "run folder (default runs/<scenario>)")
     la.add_argument("--camera", choices=["rendered", "geometric"],
@@ -492,8 +496,8 @@ def _add_campaign(sub) -> None:
                                    "Running the same command again flies only the trials not finished yet: "
                                    "`alight campaign --preset smoke --out campaigns/smoke`.")
     g = c.add_mutually_exclusive_group()
-    g.add_argument("--preset", help="built-in campaign (presets/campaign-*.toml; --list-presets names them): smoke, "
-                                    "envelope, shadow-stress, detector-ablation, faults")
+    g.add_argument("--preset", help="built-in campaign (presets/campaign-*.toml; --list-presets names them): "
+                                    + ", ".join(_preset_names("campaign-")))
     g.add_argument("--config", help="campaign TOML file (see presets/campaign-*.toml for the format)")
     _add_out_and_quiet(c, "campaign folder (default campaigns/<name>)")
     c.add_argument("--workers", type=int, default=None,
