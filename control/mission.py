@@ -4,8 +4,9 @@ Modes
     ``discover``  search/hover until the target has been seen continuously for
                   ``discovery_time_s`` (authors: 1 s) with an estimate available.
     ``track``     follow the target (PID); after ``tracking_time_s`` (authors: 5 s)
-                  in this mode, with the estimate available and the tracking error
-                  at most ``land_start_error_m``, start landing.
+                  in this mode, with the estimate available, the tracking error
+                  at most ``land_start_error_m`` and the tag in view (seen within
+                  ``detection_gap_s``), start landing.
     ``land``      follow the landing plan. It is aborted, and the vehicle goes
                   around, when the landing error exceeds ``abort_error_m`` or the
                   tag has not been seen for ``go_around_unseen_s`` (shorter than
@@ -203,7 +204,7 @@ def _track_step(s: MissionState, inp: MissionInput, cfg: MissionConfig, unseen: 
         if math.isfinite(err) and err <= cfg.land_start_error_m and unseen <= cfg.detection_gap_s + _EPS:
             return replace(_enter(s, "land", t), attempts=s.attempts + 1), (
                 f"tracked for {tracked:.2f} s (>= {cfg.tracking_time_s:.2f} s), error {err:.2f} m <= "
-                f"{cfg.land_start_error_m:.2f} m; landing attempt {s.attempts + 1} of {cfg.max_landing_attempts}")
+                f"{cfg.land_start_error_m:.2f} m, tag in view; landing attempt {s.attempts + 1} of {cfg.max_landing_attempts}")
     return s, ""
 
 

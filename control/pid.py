@@ -138,6 +138,9 @@ def pid_step(state: PIDState, gains: PIDGains, error, measurement, dt: float, ra
 
 # --------------------------------------------------------------------------- target
 
+#: [m/s] below this the sign of an estimated speed is noise (TargetState.accelerated).
+_STOPPED_MPS = 0.3
+
 
 @dataclass(frozen=True, eq=False)
 class TargetState:
@@ -191,32 +194,40 @@ class TargetState:
         ``v omega e_y``."""
         return self.a * self.e_x + self.v * self.omega * self.e_y
 
-    def predict(self, dt: float, accelerate: bool = False) -> "TargetState":
+    def predict(self, dt: float, accelerate: bool = False, hold_s: float = math.inf) -> "TargetState":
         """Where the two-wheel (unicycle) model puts the target ``dt`` [s] later: constant
         speed and turn rate, an exact arc (the EKF's motion model), height at constant
         v_z, and no acceleration (a lost target's search must not run a stale
-        acceleration on). ``accelerate``: the forward acceleration held too (for short,
-        blind horizons), then :meth:`accelerated`."""
+        acceleration on). ``accelerate``: the forward acceleration held too, for at most
+        ``hold_s`` (short, blind horizons), by :meth:`accelerated`."""
         x, y, th = arc_step(float(self.p_W[0]), float(self.p_W[1]), self.theta, self.v, self.omega, dt)
         out = TargetState((x, y, float(self.p_W[2]) + self.v_z * dt), float(frames.wrap_angle(th)), self.v,
                           self.omega, self.v_z, self.a if accelerate else 0.0)
-        return out.accelerated(dt) if accelerate else out
+        return out.accelerated(dt, hold_s) if accelerate else out
 
-    def accelerated(self, tau: float) -> "TargetState":
+    def accelerated(self, tau: float, hold_s: float = math.inf) -> "TargetState":
         """This constant-speed prediction, ``tau`` [s] after the speed was last known, moved
-        by the forward acceleration ``a`` held over ``tau``: along the heading by
-        ``s_a(tau) - v tau`` and at speed ``v(tau)``, where the speed never passes through
-        0 (a braking vehicle stops, it does not reverse; then a = 0). The arc's curvature
-        over the extra displacement is neglected (tau is short)."""
+        by the forward acceleration ``a`` held over the first ``h = min(tau, hold_s)`` of
+        it (then the speed reached): along the heading by ``s_a(h) + v(h) (tau - h) - v
+        tau`` and at speed ``v(h)``. A road vehicle does not reverse: the
+        speed never passes through 0 against the direction it drives (the sign of ``v``;
+        within 0.3 m/s of 0, where the filter's sign is noise, the heading's forward),
+        so braking ends stopped (then a = 0) and a stopped vehicle's lagging deceleration
+        leaves it standing, while a positive one pulls it away. The arc's curvature over
+        the extra displacement is neglected (tau is short: the caller caps it)."""
         v, a, tau = float(self.v), float(self.a), max(0.0, float(tau))
         if a == 0.0 or tau == 0.0:
             return self
-        t_stop = -v / a if v * a < 0.0 else math.inf     # decelerating: when it would stop
-        if tau >= t_stop:
-            ds, v1, a1 = v * t_stop + 0.5 * a * t_stop ** 2 - v * tau, 0.0, 0.0
+        h = min(tau, max(0.0, float(hold_s)))
+        sgn = -1.0 if v < -_STOPPED_MPS else 1.0     # the direction it drives, in the filter's sign
+        u, b = max(sgn * v, 0.0), sgn * a            # speed and acceleration along it
+        t_stop = -u / b if b < 0.0 else math.inf
+        if h >= t_stop:
+            s_u, u1, b1 = u * t_stop + 0.5 * b * t_stop ** 2, 0.0, 0.0
         else:
-            ds, v1, a1 = 0.5 * a * tau ** 2, v + a * tau, a
-        return TargetState(self.p_W + ds * self.e_x, self.theta, v1, self.omega, self.v_z, a1)
+            s_u, u1, b1 = u * h + 0.5 * b * h ** 2, u + b * h, b
+        ds = sgn * (s_u + u1 * (tau - h)) - v * tau
+        return TargetState(self.p_W + ds * self.e_x, self.theta, sgn * u1, self.omega, self.v_z, sgn * b1)
 
     def point_W(self, offset_P) -> np.ndarray:
         """W position of ``offset_P`` (3,) [m] given in P's axes relative to the tag."""

@@ -39,6 +39,10 @@ class AccelerationConfig:
     min_samples: int = param(5, ge=2, le=10_000, doc="samples in the window before a slope is reported")
     max_abs_mps2: float = param(6.0, gt=0.0, le=50.0,
                                 doc="[m/s^2] clamp: about the most a road vehicle brakes (0.6 g)")
+    hold_max_s: float = param(2.0, ge=0.0, le=60.0,
+                              doc="[s] longest the acceleration is held over a gap in the measurements "
+                                  "(TargetState.accelerated): the mission's commit_blind_s, the longest blind "
+                                  "stretch it flies on purpose")
     significance: float = param(3.0, ge=0.0, le=100.0,
                                 doc="a slope within this many of its standard errors (from the fit's "
                                     "residuals) of 0 reads as 0: the speed's noise alone must not become a "
@@ -67,6 +71,7 @@ class AlongTrackAcceleration:
 
     def update(self, t: float, v: float) -> float:
         cfg, s = self.cfg, self._s
+        self.value = 0.0   # until a slope is found below (no stale slope comes back)
         if not cfg.enabled or not (math.isfinite(t) and math.isfinite(v)):
             return 0.0
         if s and t < s[-1][0]:

@@ -502,11 +502,11 @@ class TagViewTap:
         self.label, self.rendered = inner.label, inner.rendered
         self.records: list[tuple[bool, float, bool]] = []
 
-    def capture(self, world, seed: int):
+    def capture(self, world, seed: int, states_at=None):
         from ..render.dataset import tag_truths
 
-        frame = self.inner.capture(world, seed)
-        outer = tag_truths(self.renderer, world)[0]
+        frame = self.inner.capture(world, seed, states_at=states_at)
+        outer = tag_truths(self.renderer, world, per_row=False)[0]   # at the frame's time (the flown pose)
         d = frame.detections.chosen
         self.records.append((outer.visible, float(outer.shadow_fraction), d is not None and d.T_CF is not None))
         return frame

@@ -146,7 +146,9 @@ class LandConfig:
     detector: DetectorConfig = field(default_factory=DetectorConfig)
     target_estimate: str = param("ekf", choices=("ekf", "truth"),
                                  doc="'ekf': the flight software's target EKF fed by the camera; 'truth': perfect "
-                                     "perception and estimation, the controllers get the TRUE platform state and "
+                                     "perception and estimation, the controllers get the TRUE platform state (with "
+                                     "its acceleration; in the navigation's frame: moved by the own-position error, "
+                                     "so the relative geometry is true, and logged so) and "
                                      "the mission always sees the target (an idealisation for controller studies, "
                                      "labelled in every output; the camera still runs and is logged)")
     latency_s: float = param(0.03, ge=0.0, le=1.0, doc="modelled time from capture to the detection's arrival [s] "
@@ -461,6 +463,7 @@ class ClosedLoop:
         self.ekf = TargetEKF(dataclasses.replace(cfg.ekf, q_frame=(cfg.ekf.q_frame[0] + qh, cfg.ekf.q_frame[1] + qz)))
         self.accel = AlongTrackAcceleration(cfg.acceleration)   # the platform's, from the EKF's speed
         self.t_last_update: float | None = None   # capture time of the last measurement the EKF accepted
+        self.t_accel_fed: float | None = None     # the last of those the acceleration estimate was fed
         self.poses = PoseHistory()
         self.recent = None   # the true world's last steps, for a rendered camera's motion blur
         cam = cfg.camera
@@ -672,23 +675,28 @@ class ClosedLoop:
         if target is not None and mode != "recover":
             self.last_target = (t, target)
         elif mode == "land" and self.last_target is not None:   # committed, blind: the last estimate, predicted
-            target = self.last_target[1].predict(t - self.last_target[0], accelerate=True)
+            target = self.last_target[1].predict(t - self.last_target[0], accelerate=True,
+                                                 hold_s=self.cfg.acceleration.hold_max_s)
         if mode == "land" and target is not None:
             self._plan(t, target)
         return Decision(t, mode, target, logged)
 
     def _target_from(self, t: float, est) -> TargetState | None:
         """The controllers' target from the EKF's estimate ``est`` (None: none): with the
-        forward acceleration (:mod:`alight.estimation.acceleration`, fed only when a
-        measurement corrected the filter since the last control tick) held over the time
-        since the last accepted measurement, which the filter predicts at constant speed."""
+        forward acceleration (:mod:`alight.estimation.acceleration`, fed the filter's speed
+        once per accepted measurement, stamped with its capture time) held over the time
+        since that measurement (at most ``acceleration.hold_max_s``), which the filter
+        predicts at constant speed."""
         if est is None:
             self.accel.reset()
             return None
-        a = self.accel.update(t, est.v) if self.det_since_ctrl else self.accel.value
-        target = TargetState.from_estimate(est, a)
-        if self.t_last_update is not None:
-            target = target.accelerated(t - self.t_last_update)
+        tu = self.t_last_update
+        if tu is not None and tu != self.t_accel_fed:   # a measurement corrected the filter: its speed
+            self.accel.update(tu, est.v)
+            self.t_accel_fed = tu
+        target = TargetState.from_estimate(est, self.accel.value)
+        if tu is not None:
+            target = target.accelerated(t - tu, self.cfg.acceleration.hold_max_s)
         return target
 
     def _plan(self, t: float, target: TargetState) -> None:

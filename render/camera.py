@@ -69,7 +69,7 @@ class CameraConfig:
     sensor: SensorConfig = field(default_factory=SensorConfig)
 
     def __post_init__(self):
-        if self.rolling_shutter_bands > self.height_px:
+        if self.row_readout_s > 0.0 and self.rolling_shutter_bands > self.height_px:
             raise ValueError(f"rolling_shutter_bands {self.rolling_shutter_bands} > height_px {self.height_px}: "
                              "at most one band per row")
         if self.model == "spectral" and self.sensitivities == "narrowband":

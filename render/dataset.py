@@ -231,7 +231,7 @@ def _mat(T) -> list:
     return [[float(x) for x in row] for row in np.asarray(T)]
 
 
-def tag_truths(renderer, st: WorldState) -> tuple[TagTruth, ...]:
+def tag_truths(renderer, st: WorldState, per_row: bool = True) -> tuple[TagTruth, ...]:
     """Ground truth of every tag level for the renderer's current pose ``st``.
 
     With a distorting lens (``renderer.lens``) the corners are distorted as the image is
@@ -239,12 +239,14 @@ def tag_truths(renderer, st: WorldState) -> tuple[TagTruth, ...]:
     frame when its distorted corners are inside the image and its pinhole corners inside
     the region the lens maps into it (the polynomial model folds far points back). With
     a rolling shutter (``camera.row_readout_s`` > 0) the corners are the per-row
-    projection (:func:`_rolling_views`, ``corners_model`` says so); the pose ``T_CF``,
-    visibility and shadow fraction stay those at the frame's time."""
+    projection (:func:`_rolling_views`, ``corners_model`` says so; its row times come from
+    the scenario's scripted trajectory, so a closed loop passes ``per_row=False``: all at the
+    frame's time); the pose ``T_CF``, visibility and shadow fraction stay those at the
+    frame's time."""
     size = (renderer.camera.width_px, renderer.camera.height_px)
     lens = getattr(renderer, "lens", None)
     distorts = lens is not None and lens.distorts
-    rolling = renderer.camera.row_readout_s > 0.0
+    rolling = per_row and renderer.camera.row_readout_s > 0.0
     T_CW = np.linalg.inv(st.T_WC)
     rolling_views = _rolling_views(renderer, st) if rolling else None
     out = []
@@ -429,7 +431,6 @@ class SequenceCamera:
             return self.renderer.render(st, seed, spp)
         return self.renderer.render_exposure(st, self._exposure_states(st.t, state, states_at), seed, spp)
 
-
     def _exposure_times(self, t, state: SensorState | None, clamp: bool) -> np.ndarray:
         """(len(t), n) the sub-frame times of exposures at frame times ``t`` (see
         :meth:`linear`: centred on t and clamped at 0 for a dataset, ``clamp``; ending at
@@ -458,7 +459,7 @@ class SequenceCamera:
         bands = row_bands(cam.height_px, cam.rolling_shutter_bands, r.lens, r.render_size[1], ctx)
         ref = "centre" if states_at is None else "last"
         t_bands = st.t + row_offsets_s([b.centre_row for b in bands], cam.height_px, cam.row_readout_s, ref)
-        times = self._exposure_times(t_bands, state, clamp=states_at is None)      # (bands, n), increasing
+        times = self._exposure_times(t_bands, state, clamp=states_at is None)      # (bands, n)
         flat = (world_states(r.scenario, times.ravel()) if states_at is None    # one pass over the trajectory
                 else states_at(times.ravel()))
         k = times.shape[1]

@@ -224,6 +224,14 @@ def test_a_braking_target_predicted_with_its_acceleration_stops_and_does_not_rev
     assert up.v == pytest.approx(4.0) and up.p_W[0] == pytest.approx(2.0)   # the extra a t^2 / 2 only
     plain = tg.predict(1.0)
     assert plain.a == 0.0 and plain.v == 6.0
+    # stopped with a lagging deceleration: stands; a speed's noise below 0 does not reverse a pull-away
+    stood = TargetState((0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0, -2.4).accelerated(2.0)
+    assert stood.v == 0.0 and stood.p_W[0] == 0.0
+    away = TargetState((0.0, 0.0, 0.0), 0.0, -0.05, 0.0, 0.0, 2.4).accelerated(1.0)
+    assert away.v == pytest.approx(2.4) and away.p_W[0] == pytest.approx(1.2 + 0.05)
+    # held at most hold_s, then on at the speed reached
+    held = TargetState((0.0, 0.0, 0.0), 0.0, 2.0, 0.0, 0.0, 1.0).accelerated(3.0, hold_s=1.0)
+    assert held.v == pytest.approx(3.0) and held.p_W[0] == pytest.approx(0.5 + 1.0 * 2.0)
     np.testing.assert_allclose(tg.a_W, [-3.0 * np.cos(0.5), -3.0 * np.sin(0.5), 0.0])
 
 

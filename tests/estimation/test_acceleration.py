@@ -26,8 +26,10 @@ def test_window_clamp_reset_and_disabled():
     assert [est.update(0.05 * k, 0.0) for k in range(4)] == [0.0] * 4          # too few samples
     a = [est.update(0.05 * k, -20.0 * 0.05 * k) for k in range(4, 30)]        # -20 m/s^2: clamped
     assert a[-1] == pytest.approx(-6.0)
+    est.update(10.0, 1.0)                                   # after a gap: too few samples, no stale slope
+    assert est.value == 0.0
     est.reset()
-    assert est.value == 0.0 and est.update(2.0, 1.0) == 0.0
+    assert est.value == 0.0 and est.update(20.0, 1.0) == 0.0
     off = AlongTrackAcceleration(AccelerationConfig(enabled=False))
     assert [off.update(0.05 * k, 3.0 * 0.05 * k) for k in range(30)][-1] == 0.0
     # Only the last window counts: a ramp that ended 1 s ago no longer shows.

@@ -226,7 +226,7 @@ def test_whole_run_backends_agree_and_track_the_truth():
     e = f.estimate()
     # the speed within 3 sigma of the filter's own (q_v = 1: sigma ~0.4 m/s, 4 s after the reset, 5 cm noise)
     sv = float(np.sqrt(e.P[4, 4]))
-    assert e.t == 14.0 and np.linalg.norm(e.p_W - circle(14.0)) < 0.15 and abs(e.v - 10.0) < 3.0 * sv and sv < 0.6
+    assert e.t == 14.0 and np.linalg.norm(e.p_W - circle(14.0)) < 0.15 and abs(e.v - 10.0) < min(0.6, 3.0 * sv)
     np.linalg.cholesky(e.P)
 
 

@@ -132,6 +132,7 @@ def test_shutter_is_recorded_and_validated():
     assert meta["max_image_time_error_s"] == pytest.approx(READOUT)          # 3 rows per band: 1 row off
     assert camera_meta(CameraConfig())["shutter"]["model"] == "global"
     with pytest.raises(ValueError, match="rolling_shutter_bands"):
-        CameraConfig(height_px=100, rolling_shutter_bands=101)
+        CameraConfig(height_px=100, rolling_shutter_bands=101, row_readout_s=1e-4)
+    assert CameraConfig(width_px=8, height_px=8).rolling_shutter_bands == 16   # a global shutter ignores it
     with pytest.raises(ConfigError, match="row_readout_s"):
         from_dict(CameraConfig, {"row_readout_s": -1.0})
