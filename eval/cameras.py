@@ -76,7 +76,8 @@ class LoopCamera(Protocol):
         """The frame at ``world.t`` seen from ``world.T_WC``; ``seed`` drives the render's
         Monte Carlo sampling (the camera's noise comes from its own generator);
         ``states_at(times)``: the true world at past times, for motion blur over the
-        exposure (a rendered camera with ``camera.motion_blur_subframes > 0``)."""
+        exposure and a rolling shutter's earlier rows (a rendered camera with
+        ``camera.motion_blur_subframes > 0`` or ``camera.row_readout_s > 0``)."""
 
 
 class GeometricCamera:

@@ -376,7 +376,7 @@ def world_state(cfg: LandConfig, t: float, ps: _motion.PlatformState, q: _plant.
 
 class RecentTruth:
     """The true platform and quadrotor of the last ``horizon_s`` [s] of physics steps, for
-    a rendered camera's motion blur: :meth:`states_at` gives the renderer's WorldStates at
+    a rendered camera's motion blur and rolling shutter: :meth:`states_at` gives the renderer's WorldStates at
     past times inside the exposure (the platform advanced exactly from the step before,
     the quadrotor's position moved on at that step's velocity, its attitude held: within
     one physics step). Times before the first step are clamped to it."""
@@ -465,7 +465,7 @@ class ClosedLoop:
         self.t_last_update: float | None = None   # capture time of the last measurement the EKF accepted
         self.t_accel_fed: float | None = None     # the last of those the acceleration estimate was fed
         self.poses = PoseHistory()
-        self.recent = None   # the true world's last steps, for a rendered camera's motion blur
+        self.recent = None   # the true world's last steps, for a rendered camera's blur and rolling shutter
         cam = cfg.camera
         if getattr(self.camera, "rendered", False) and (cam.motion_blur_subframes > 0 or cam.row_readout_s > 0):
             sens = cam.sensor

@@ -218,15 +218,21 @@ class TagView:
 def tag_view(K: np.ndarray, size_px: tuple[int, int], p_C: np.ndarray, lens: Lens | None = None) -> TagView:
     """The :class:`TagView` of corners ``p_C`` (4, 3) [m] in the camera frame C for intrinsics
     ``K`` (3, 3), image ``size_px`` (W, H) and an optional ``lens``."""
-    W, H = size_px
     p_C = np.asarray(p_C, dtype=float)
     if not bool(np.all(p_C[:, 2] > MIN_DEPTH_M)):
         return TagView(None, None, False, 0.0)
-    distorts = lens is not None and lens.distorts
     pinhole = project(K, p_C)
-    corners = lens.distort(pinhole) if distorts else pinhole
+    return view_of(lens.distort(pinhole) if lens is not None and lens.distorts else pinhole, pinhole, size_px, lens)
+
+
+def view_of(corners: np.ndarray, pinhole: np.ndarray, size_px: tuple[int, int], lens: Lens | None = None) -> TagView:
+    """The :class:`TagView` of corners in front of the camera, given where they land as
+    delivered (``corners`` (4, 2) [px]) and in the pinhole image (``pinhole`` (4, 2)):
+    the in-frame rule and the side length of :func:`tag_view` (also for corners that are
+    not one instant's projection, e.g. a rolling shutter's)."""
+    W, H = size_px
     in_frame = bool(np.all((corners >= -0.5) & (corners <= np.array([W - 0.5, H - 0.5]))))
-    if in_frame and distorts:
+    if in_frame and lens is not None and lens.distorts:
         in_frame = bool(np.all(lens.reaches_image(pinhole)))
     side = float(np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
     return TagView(corners, pinhole, in_frame, side)

@@ -55,7 +55,7 @@ from ..runtime.executor import ExecutorConfig, Task, TaskOutcome, run_tasks, wor
 from ..scenes import tags as _tags
 from ..scenes.scenario import ScenarioConfig, WorldState, pad_design, world_states
 from ..scenes.sun import cloud_active, sun_cloud_factor
-from .camera import MIN_DEPTH_M, CameraConfig, TagView, intrinsics, lens_meta, make_lens, project, tag_view
+from .camera import MIN_DEPTH_M, CameraConfig, TagView, intrinsics, lens_meta, make_lens, project, tag_view, view_of
 from .manifest import SCHEMA_VERSION, FrameRecord, TagTruth, read_frames
 from .scene import RenderConfig, check_sun_for_camera
 from .shutter import shutter_meta
@@ -252,8 +252,8 @@ def tag_truths(renderer, st: WorldState, per_row: bool = True) -> tuple[TagTruth
     out = []
     for level, spec in enumerate(renderer.design.tags):
         T_CF = T_CW @ st.T_WF
-        p_C = _tags.tag_corners_F(spec) @ T_CF[:3, :3].T + T_CF[:3, 3]
-        view = rolling_views[level] if rolling else tag_view(renderer.K, size, p_C, lens)
+        view = (rolling_views[level] if rolling
+                else tag_view(renderer.K, size, _tags.tag_corners_F(spec) @ T_CF[:3, :3].T + T_CF[:3, 3], lens))
         corners, pinhole, in_frame, side = view.corners_px, view.pinhole_px, view.in_frame, view.side_px
         front = corners is not None
         vis = renderer.visible_fraction(st, spec) if in_frame else 0.0
@@ -295,15 +295,7 @@ def _rolling_views(renderer, st: WorldState) -> list[TagView]:
                 pin = project(renderer.K, p_C)
                 uv[k] = np.concatenate([lens.distort(pin) if distorts else pin, pin], axis=1)
         uvp = rolling_corners(uv, rows)
-        if uvp is None:
-            out.append(TagView(None, None, False, 0.0))
-            continue
-        corners, pinhole = uvp[:, :2], uvp[:, 2:]
-        in_frame = bool(np.all((corners >= -0.5) & (corners <= np.array([W - 0.5, H - 0.5]))))
-        if in_frame and distorts:
-            in_frame = bool(np.all(lens.reaches_image(pinhole)))
-        side = float(np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
-        out.append(TagView(corners, pinhole, in_frame, side))
+        out.append(TagView(None, None, False, 0.0) if uvp is None else view_of(uvp[:, :2], uvp[:, 2:], (W, H), lens))
     return out
 
 
@@ -445,7 +437,11 @@ class SequenceCamera:
 
     def _exposure_states(self, t: float, state: SensorState | None, states_at=None) -> list:
         """The sub-frame states of the exposure at ``t`` (:meth:`_exposure_times`)."""
-        times = self._exposure_times([t], state, clamp=states_at is None)[0]
+        return self._states(self._exposure_times([t], state, clamp=states_at is None)[0], states_at)
+
+    def _states(self, times: np.ndarray, states_at=None) -> list:
+        """WorldStates at ``times``: the scenario's scripted ones (a dataset, in one pass
+        over the trajectory) or the flown ones from ``states_at`` (the closed loop)."""
         return world_states(self.renderer.scenario, times) if states_at is None else states_at(times)
 
     def _rolling(self, st: WorldState, seed: int, state, spp, states_at) -> np.ndarray:
@@ -460,8 +456,7 @@ class SequenceCamera:
         ref = "centre" if states_at is None else "last"
         t_bands = st.t + row_offsets_s([b.centre_row for b in bands], cam.height_px, cam.row_readout_s, ref)
         times = self._exposure_times(t_bands, state, clamp=states_at is None)      # (bands, n)
-        flat = (world_states(r.scenario, times.ravel()) if states_at is None    # one pass over the trajectory
-                else states_at(times.ravel()))
+        flat = self._states(times.ravel(), states_at)
         k = times.shape[1]
         return r.render_rolling(st, [(b, flat[i * k:(i + 1) * k]) for i, b in enumerate(bands)], seed, spp)
 

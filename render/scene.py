@@ -447,11 +447,16 @@ class SceneRenderer:
 
     def _finish(self, color: np.ndarray, guides: np.ndarray | None) -> np.ndarray:
         """Denoise (if configured), then the lens."""
-        if guides is not None:
-            from .denoise import denoise
+        return self._lens(self._denoised(color, guides))
 
-            color = denoise(color, guides[..., :3], guides[..., 3:], self.render_cfg.denoise_quality)
-        return self._lens(color)
+    def _denoised(self, color: np.ndarray, guides: np.ndarray | None) -> np.ndarray:
+        """``color`` through the denoiser with its ``guides`` (albedo, normal), or as it is
+        without guides (no denoiser configured)."""
+        if guides is None:
+            return color
+        from .denoise import denoise
+
+        return denoise(color, guides[..., :3], guides[..., 3:], self.render_cfg.denoise_quality)
 
     def _lens(self, img: np.ndarray) -> np.ndarray:
         return img if self.lens is None else self.lens.apply(img)
@@ -499,11 +504,7 @@ class SceneRenderer:
             for i, (band, subs) in enumerate(band_states):
                 pa, pb = band.render_rows
                 self._set_crop(pa, pb)
-                color, guides = self._mean_render(subs, (int(seed) + (i + 1) * _BAND_SEED) & 0xFFFFFFFF, spp)
-                if guides is not None:
-                    from .denoise import denoise
-
-                    color = denoise(color, guides[..., :3], guides[..., 3:], self.render_cfg.denoise_quality)
+                color = self._denoised(*self._mean_render(subs, (int(seed) + (i + 1) * _BAND_SEED) & 0xFFFFFFFF, spp))
                 a, b = band.rows
                 if self.lens is None:
                     out[a:b] = color[a - pa:b - pa]
