@@ -13,7 +13,10 @@ Rigid body
     its value at contact) and the feet's contact forces. Torques: the contacts' and the
     autopilot's attitude loop, levelling roll and pitch (PD with the plant's attitude
     time constant, ``wn = 1 / tau_attitude``, critically damped), its authority scaled by
-    the thrust left (``min(1, thrust / g)``: a cut motor steers nothing). Semi-implicit
+    the thrust left (``min(1, |thrust| / g)``: a cut motor steers nothing; a reversed one,
+    the landing controller's ``contact_thrust = "reverse"``, pushes the gear down and steers
+    as much). The thrust is commanded to the contact thrust at once or over a linear ramp
+    (:func:`contact_thrust_at`) and follows with the motors' lag. Semi-implicit
     Euler at ``rate_hz`` (2 kHz: 40x the gear's vertical natural frequency). The
     regularised friction is explicit: above ~54 N of total normal force (impacts peak at
     100-200 N) it chatters, by ~3 cm/s of slip and ~10 deg/s of rate, bounded (the friction
@@ -257,7 +260,7 @@ def _attitude_torque(b: _Body, thrust: float, plant) -> np.ndarray:
     e = 0.5 * np.array([E[2, 1], E[0, 2], 0.0])
     wn = 1.0 / plant.tau_attitude
     J = np.asarray(plant.inertia_kgm2, dtype=float)
-    auth = min(1.0, max(0.0, thrust / plant.g))
+    auth = min(1.0, abs(thrust) / plant.g)   # reversed motors steer as well
     return auth * J * (-wn * wn * e - 2.0 * wn * np.array([b.w[0], b.w[1], 0.0]))
 
 
@@ -277,14 +280,29 @@ def _verdict(b: _Body, deck, cfg: TouchdownConfig, over: np.ndarray, f: np.ndarr
     return None
 
 
+def contact_thrust_at(t: float, t0_thrust: float, contact_thrust: float, ramp_s: float, tau: float) -> float:
+    """The motors' thrust [m/s^2] ``t`` [s] after first contact: first order (``tau``) behind a
+    command that steps (``ramp_s`` = 0) or ramps linearly over ``ramp_s`` from ``t0_thrust``
+    to ``contact_thrust`` (exact solutions of the lag, so the step is the old closed form)."""
+    if ramp_s <= 0.0:
+        return contact_thrust + (t0_thrust - contact_thrust) * math.exp(-t / tau)
+    slope = (t0_thrust - contact_thrust) / ramp_s
+    tr = min(t, ramp_s)
+    y = t0_thrust - slope * tr + slope * tau * (1.0 - math.exp(-tr / tau))
+    if t <= ramp_s:
+        return y
+    return contact_thrust + (y - contact_thrust) * math.exp(-(t - ramp_s) / tau)
+
+
 def settle(q, ps: PlatformState, motion: _motion.MotionConfig, deck, plant, cfg: TouchdownConfig,
-           wind_W=(0.0, 0.0, 0.0), contact_thrust: float = 0.0) -> Touchdown:
+           wind_W=(0.0, 0.0, 0.0), contact_thrust: float = 0.0, ramp_s: float = 0.0) -> Touchdown:
     """Simulate from the first contact (plant state ``q``: a :class:`~alight.scenes.plant.QuadState`,
     platform ``ps``) until the vehicle rests on the deck or fails (module doc).
 
     ``motion`` moves the deck on; ``plant`` (a PlantConfig) gives mass, inertia, drag and
-    the attitude loop; ``wind_W`` (3,) [m/s] is held; the thrust [m/s^2] decays from
-    ``q.thrust`` to ``contact_thrust`` (the landing controller's: 0 cuts the motors).
+    the attitude loop; ``wind_W`` (3,) [m/s] is held; the thrust [m/s^2] goes from
+    ``q.thrust`` to ``contact_thrust`` (the landing controller's: 0 cuts the motors), at once
+    or, with ``ramp_s`` > 0, commanded down linearly over ``ramp_s`` (:func:`contact_thrust_at`).
     """
     first = _first_report(q, ps, deck, cfg)
     if first.failure_mode is not None:
@@ -298,7 +316,7 @@ def settle(q, ps: PlatformState, motion: _motion.MotionConfig, deck, plant, cfg:
     mode = None
     n_steps = int(math.ceil(cfg.max_settle_s * cfg.rate_hz))
     for k in range(1, n_steps + 1):
-        thrust = contact_thrust + (q.thrust - contact_thrust) * math.exp(-k * h / cfg.motor_tau_s)
+        thrust = contact_thrust_at(k * h, q.thrust, contact_thrust, ramp_s, cfg.motor_tau_s)
         F, tq, n, over, f = _contact_forces(b, ps, deck, cfg, feet)
         peak = max(peak, float(n.sum()))
         a = _aero_and_thrust(b, thrust, wind, plant) + F / plant.mass_kg - np.array([0.0, 0.0, plant.g])

@@ -118,3 +118,43 @@ def test_a_deck_at_ground_level_is_still_the_deck():
     q = QuadState(0.0, [0.0, 0.0, TD.gear_height - 1e-6], [0.0, 0.0, -0.4], (0.0, 0.0, 0.0), 0.0)
     td = C.settle(q, ps, still(), low_deck, PLANT, TD)
     assert td.on_deck and td.success
+
+
+def test_a_levelled_touchdown_holds_where_a_leaning_one_tips():
+    # 18 m/s deck, motors cut: the drag (0.57 g) nearly balances the gear's restoring
+    # moment; landing at the 20 deg lean that held the pace, the front feet strike first
+    # and the swing back carries it over the rear feet; levelled first (the landing
+    # controller's level_lead_s), all four feet land together and it holds (sliding back
+    # under the drag until the friction stops it)
+    ps = PlatformState(0.0, 0.0, 0.0, 0.0, 18.0, 0.0)
+    lean = C.settle(touching(rpy=(0.0, math.radians(20.0), 0.0), v_W=(18.0, 0.0, -0.3), thrust=10.6),
+                    ps, still(18.0), DECK, PLANT, TD)
+    assert lean.failure_mode == "tipped over"
+    level = C.settle(touching(v_W=(18.0, 0.0, -0.3), thrust=10.6), ps, still(18.0), DECK, PLANT, TD)
+    assert level.success and -0.2 < level.rest_offset_P[0] < -0.02
+
+
+def test_reverse_thrust_presses_the_gear_down_against_a_drag_past_the_friction():
+    # 20 m/s: drag 0.68 g > mu = 0.6, so a cut vehicle slides off the back of the deck; 0.3 g
+    # of reversed thrust raises the friction to 0.6 * 1.3 g = 0.78 g and it holds (DART)
+    ps = PlatformState(0.0, 0.0, 0.0, 0.0, 20.0, 0.0)
+    q = touching(v_W=(20.0, 0.0, -0.3), thrust=10.6)
+    drag = PLANT.drag.lin_xy * 20.0 + PLANT.drag.quad_xy * 400.0
+    assert TD.friction_mu * G < drag < TD.friction_mu * 1.3 * G
+    assert C.settle(q, ps, still(20.0), DECK, PLANT, TD).failure_mode == "off the edge"
+    held = C.settle(q, ps, still(20.0), DECK, PLANT, TD, contact_thrust=-0.3 * G)
+    assert held.success and abs(held.rest_offset_P[0]) < 0.1
+
+
+@pytest.mark.parametrize("ramp", [0.0, 0.3])
+def test_the_contact_thrust_follows_its_command_through_the_motor_lag(ramp):
+    # the closed forms solve y' = (u(t) - y) / tau with u stepping or ramping from 11 to 0
+    tau, y0, yc = 0.05, 11.0, 0.0
+    u = (lambda t: yc) if ramp == 0.0 else (lambda t: y0 + (yc - y0) * min(t / ramp, 1.0))
+    y, h = y0, 1e-5
+    for k in range(int(0.6 / h)):
+        y += h * (u(k * h) - y) / tau
+        if k % 5000 == 4999:
+            assert C.contact_thrust_at((k + 1) * h, y0, yc, ramp, tau) == pytest.approx(y, abs=2e-3)
+    if ramp == 0.0:
+        assert C.contact_thrust_at(0.1, y0, yc, 0.0, tau) == pytest.approx(y0 * math.exp(-2.0))
