@@ -59,14 +59,31 @@ class LandingConfig:
                                   "the gear's 1 m/s limit; a full flare leaves the tag out of view too long)")
     final_descent_speed: float = param(0.3, gt=0.0, le=2.0,
                                        doc="[m/s] descent relative to the deck after the plan ends")
-    contact_thrust: str = param("cut", choices=("cut", "idle"),
-                                doc="on contact (the autopilot's landing detection): cut the motors, or idle them "
-                                    "at idle_thrust of hover (keeps some attitude authority while settling)")
+    contact_thrust: str = param("cut", choices=("cut", "idle", "reverse"),
+                                doc="on contact (the autopilot's landing detection): cut the motors, idle them "
+                                    "at idle_thrust of hover (keeps some attitude authority while settling), or "
+                                    "reverse them to press the gear down with reverse_thrust (DART's reverse "
+                                    "thrust at contact, Tunney et al. 2025; needs reversible ESCs, which the "
+                                    "M100 does not have: a what-if, never the default)")
+    reverse_thrust: float = param(0.3, ge=0.0, le=2.0,
+                                  doc="[g] downward thrust of 'reverse' (chosen: reversed propellers give a "
+                                      "fraction of their forward thrust; DART publishes no number)")
+    level_lead_s: float = param(0.15, ge=0.0, le=2.0,
+                                doc="[s] level off this long before the predicted contact: the tilt is "
+                                    "limited to 0 once the gear's height above the deck, over the descent "
+                                    "speed, is below it (DART's 'level just before touchdown', Tunney et al. "
+                                    "2025: all feet meet the deck together; latched for the attempt; 0: land at "
+                                    "the flight tilt)")
+    level_tilt_deg: float = param(0.0, ge=0.0, lt=90.0,
+                                  doc="[deg] the tilt limit of the level-off (0: level)")
+    contact_ramp_s: float = param(0.0, ge=0.0, le=5.0,
+                                  doc="[s] on contact the thrust is commanded down to the contact thrust "
+                                      "linearly over this long (0: at once)")
     idle_thrust: float = param(0.1, ge=0.0, lt=1.0, doc="idle thrust as a fraction of hover (chosen)")
 
     def contact_thrust_accel(self, g: float) -> float:
-        """Thrust acceleration [m/s^2] commanded on contact."""
-        return 0.0 if self.contact_thrust == "cut" else self.idle_thrust * g
+        """Thrust acceleration [m/s^2] along body z commanded on contact (negative: reversed)."""
+        return {"cut": 0.0, "idle": self.idle_thrust * g, "reverse": -self.reverse_thrust * g}[self.contact_thrust]
 
 
 @dataclass(frozen=True, eq=False)
@@ -121,11 +138,14 @@ class LandingController:
     where ``error_W = p_ref - p`` (3,) [m] is what the mission's abort check uses.
     """
 
-    def __init__(self, plan: Plan, cfg: LandingConfig = LandingConfig(), integral_accel=None):
+    def __init__(self, plan: Plan, cfg: LandingConfig = LandingConfig(), integral_accel=None,
+                 gear_height: float = 0.0):
         if not plan.success:
             raise ValueError(f"LandingController: the plan failed ({plan.reason}); keep tracking instead")
         self.cfg = cfg
         self.plan = plan
+        self.gear_height = float(gear_height)
+        self._level_t0: float | None = None    # when this attempt's level-off began
         self._pc = PositionController(cfg.position)
         if integral_accel is not None:   # the tracker's held-off disturbance (wind): a bumpless hand-over
             self._pc.preload(integral_accel)
@@ -143,6 +163,24 @@ class LandingController:
     def update(self, t: float, dt: float, p_W, v_W,
                target: TargetState) -> tuple[AttitudeCommand, LandingReference, np.ndarray]:
         ref = landing_reference(self.plan, t, target, self.cfg)
-        cmd, _ = self._pc.update(dt, p_W, v_W, ref.p_W, ref.v_W, ref.a_ff_W, yaw=target.theta,
-                                 max_tilt=math.radians(self.cfg.max_tilt_deg))
+        level = self._level_now(t, p_W, v_W, target)
+        max_tilt = math.radians(self.cfg.level_tilt_deg if level else self.cfg.max_tilt_deg)
+        cmd, _ = self._pc.update(dt, p_W, v_W, ref.p_W, ref.v_W, ref.a_ff_W, yaw=target.theta, max_tilt=max_tilt)
         return cmd, ref, ref.p_W - np.asarray(p_W, dtype=float)
+
+    def _level_now(self, t: float, p_W, v_W, target: TargetState) -> bool:
+        """:meth:`levelling`, latched: once begun, this attempt stays level to the contact."""
+        if self._level_t0 is None and self.levelling(p_W, v_W, target):
+            self._level_t0 = float(t)
+        return self._level_t0 is not None
+
+    def levelling(self, p_W, v_W, target: TargetState) -> bool:
+        """Whether contact is predicted within ``level_lead_s``: the gear's height above the
+        deck (own estimate minus the target's height and ``gear_height``) over the descent
+        speed relative to the deck (at least 0.1 m/s, so a hover just above it levels too)."""
+        lead = self.cfg.level_lead_s
+        if lead <= 0.0:
+            return False
+        h = float(p_W[2]) - float(target.p_W[2]) - self.gear_height
+        descent = max(0.1, float(target.v_W[2]) - float(v_W[2]))
+        return h <= descent * lead
