@@ -285,6 +285,11 @@ class PositionControllerConfig:
     drag_quad_z: float = param(0.0177, ge=0.0, doc="[1/m] quadratic vertical drag compensated (the plant's, rounded)")
     max_tilt_deg: float = param(35.0, gt=0.0, lt=90.0,
                                 doc="[deg] tilt limit of the commands (DJI M100 spec: 35 deg)")
+    integral_frame: str = param("path", choices=("world", "path"),
+                                doc="horizontal integral held in W, or in the frame turning with the commanded "
+                                    "heading (the target's path): a disturbance fixed in the path's frame "
+                                    "(drag the identified model misses, on a turning platform) is then "
+                                    "held exactly, one fixed in W (mean wind) turns away from it")
     thrust_min: float = param(2.0, gt=0.0, doc="[m/s^2] least thrust commanded (keeps attitude authority; > 0: the thrust axis needs a direction)")
     thrust_max: float = param(20.0, gt=0.0, doc="[m/s^2] most thrust commanded (the plant's limit)")
 
@@ -327,6 +332,7 @@ class PositionController:
     def reset(self) -> None:
         self._xy = pid_init(2)
         self._z = pid_init(1)
+        self._yaw_I: float | None = None   # heading the xy integral was last turned to (integral_frame "path")
 
     def integral_accel(self) -> np.ndarray:
         """(3,) [m/s^2] in W: what the integral terms add now (``ki * integral``): the
@@ -350,6 +356,16 @@ class PositionController:
         self._xy = dataclasses.replace(self._xy, integral=integral(self.cfg.xy, a[:2]))
         self._z = dataclasses.replace(self._z, integral=integral(self.cfg.z, a[2:]))
 
+    def _turn_integral(self, yaw: float) -> None:
+        """Turn the xy integral with the heading since the last step (it lives in the path's frame)."""
+        if self._yaw_I is not None:
+            d = math.remainder(yaw - self._yaw_I, 2.0 * math.pi)
+            if d != 0.0:
+                c, s = math.cos(d), math.sin(d)
+                ix, iy = self._xy.integral
+                self._xy = dataclasses.replace(self._xy, integral=np.array([c * ix - s * iy, s * ix + c * iy]))
+        self._yaw_I = yaw
+
     def update(self, dt: float, p_W, v_W, p_ref_W, v_ref_W, a_ff_W=(0.0, 0.0, 0.0), yaw: float = 0.0,
                max_tilt: float | None = None) -> tuple[AttitudeCommand, np.ndarray]:
         """One control step of ``dt`` [s]; all vectors (3,) in W [m, m/s, m/s^2]."""
@@ -358,6 +374,8 @@ class PositionController:
         vr = np.asarray(v_ref_W, dtype=float)
         aff = np.asarray(a_ff_W, dtype=float)
         e = pr - p
+        if self.cfg.integral_frame == "path":
+            self._turn_integral(float(yaw))
         self._xy, axy = pid_step(self._xy, self.cfg.xy, e[:2], p[:2], dt, rate_ff=vr[:2])
         self._z, az = pid_step(self._z, self.cfg.z, e[2:], p[2:], dt, rate_ff=vr[2:])
         # The feed-forward is added after the PID's output limits: they bound the

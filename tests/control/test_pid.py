@@ -253,3 +253,35 @@ def test_the_integral_hands_over_between_controllers():
     np.testing.assert_allclose(acc, [1.5, -0.5, 0.2], atol=1e-12)
     b.preload([9.0, 0.0, 0.0])
     assert b.integral_accel()[0] == pytest.approx(3.0)
+
+
+@pytest.mark.parametrize("frame, bound", [("path", (0.0, 0.01)), ("world", (0.05, 0.2))])
+def test_a_disturbance_fixed_in_the_turning_path_is_held_by_a_path_frame_integral(frame, bound):
+    """A point mass on a 30 m circle at 10 m/s with 0.35 m/s^2 of unmodelled drag along -e_x of
+    the path (what the identified drag misses on a banked turn): an integral held in the
+    path's frame settles to zero error; one held in W chases a disturbance that turns at
+    omega and leaves |e| = d / |s^2 + kd s + kp + ki / s| at s = j omega (0.10 m here). The D
+    term's measurement filter is off: its lag on the 10 m/s velocity would add a disturbance
+    of its own (kd v omega tau_d = 0.5 m/s^2, also fixed in the path, also held by "path")."""
+    from alight.control.pid import HorizontalGains, PositionController, PositionControllerConfig
+
+    R, v, d, dt = 30.0, 10.0, 0.35, 0.002
+    w = v / R
+    pc = PositionController(PositionControllerConfig(xy=HorizontalGains(tau_d=0.0), integral_frame=frame))
+    p, vel = np.array([R, 0.0, 0.0]), np.array([0.0, v, 0.0])
+    for k in range(15000):
+        t = k * dt
+        th = w * t + math.pi / 2                    # heading of the path
+        ref = np.array([R * math.cos(w * t), R * math.sin(w * t), 0.0])
+        vref = v * np.array([math.cos(th), math.sin(th), 0.0])
+        aff = -v * w * np.array([math.cos(w * t), math.sin(w * t), 0.0])
+        err = float(np.linalg.norm(ref - p))
+        _, a = pc.update(dt, p, vel, ref, vref, aff, yaw=th)
+        a = a - d * np.array([math.cos(th), math.sin(th), 0.0])
+        a[2] = 0.0
+        vel = vel + dt * a
+        p = p + dt * vel
+    assert bound[0] <= err <= bound[1]
+    if frame == "world":
+        s = 1j * w
+        assert err == pytest.approx(d / abs(s * s + 3.0 * s + 3.0 + 1.0 / s), rel=0.15)
