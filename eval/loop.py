@@ -179,6 +179,13 @@ class LandConfig:
     search_widen_mps: float = param(0.3, ge=0.0, le=10.0,
                                     doc="[m/s] while searching, climb on at this rate above the recovery altitude, so "
                                         "the camera's footprint widens as the prediction's uncertainty grows (chosen)")
+    search_omega_significance: float = param(2.0, ge=0.0, le=100.0,
+                                             doc="the search (and a blind final descent) follows the last "
+                                                 "estimate's yaw rate only if it is this many standard deviations "
+                                                 "clear of 0, else a straight path: a few early measurements give "
+                                                 "the filter a turn rate that is noise, and over a 10 s search it "
+                                                 "swings the path tens of metres off a straight road (chosen, as "
+                                                 "the acceleration's significance)")
     search_max_altitude_m: float = param(9.0, gt=0.0, le=200.0,
                                          doc="[m] highest search altitude above the deck (chosen: the default 0.5 m "
                                              "tag still spans ~13 px at 320 px and 70 deg)")
@@ -503,6 +510,7 @@ class ClosedLoop:
         self.err = math.nan
         self.det_since_ctrl = False     # a measurement arrived since the last control tick
         self.last_target: tuple[float, TargetState] | None = None   # for the search when lost
+        self._seed: tuple[float, TargetState] | None = None          # its cache (_search_seed)
         self.touchdown: _contact.Touchdown | None = None
         self.status = "timeout"
         self.rows: list[LogRow] = []
@@ -558,7 +566,8 @@ class ClosedLoop:
         if self.gusts is not None:
             wind_W = wind_W + self.gusts.velocity_W(self.t)
         return _contact.settle(self.q, self.ps, cfg.scenario.platform.motion, cfg.scenario.platform, cfg.plant,
-                               cfg.touchdown, wind_W, cfg.landing.contact_thrust_accel(cfg.plant.g))
+                               cfg.touchdown, wind_W, cfg.landing.contact_thrust_accel(cfg.plant.g),
+                               cfg.landing.contact_ramp_s)
 
     def sense(self, t: float, gimbal: _plant.GimbalState | None = None) -> CameraFrame:
         """Capture the frame at ``t`` from the true world (``gimbal``: the joints' true state
@@ -673,13 +682,31 @@ class ClosedLoop:
                                                 self.touchdown is not None))
         self.det_since_ctrl = False
         if target is not None and mode != "recover":
-            self.last_target = (t, target)
+            self.last_target = self._search_seed(t, target, logged)
         elif mode == "land" and self.last_target is not None:   # committed, blind: the last estimate, predicted
             target = self.last_target[1].predict(t - self.last_target[0], accelerate=True,
                                                  hold_s=self.cfg.acceleration.hold_max_s)
         if mode == "land" and target is not None:
             self._plan(t, target)
         return Decision(t, mode, target, logged)
+
+    def _search_seed(self, t: float, target: TargetState, est) -> tuple[float, TargetState]:
+        """(time, target) a search (or a blind final descent) predicts from: the filter's
+        estimate at the capture time of its last accepted measurement (not its prediction
+        since, which carries the yaw rate's error into the heading), its yaw rate kept only
+        if the covariance makes it significant (``search_omega_significance``). With a
+        perfect target (truth mode) or no history: ``target`` at ``t``."""
+        tu = self.t_last_update
+        if self.cfg.target_estimate == "truth" or est is None or tu is None:
+            return t, target
+        if self._seed is not None and self._seed[0] == tu:
+            return self._seed
+        at = self.ekf.estimate_at(tu) or est
+        seed = TargetState.from_estimate(at, self.accel.value)
+        if abs(seed.omega) < self.cfg.search_omega_significance * math.sqrt(max(float(at.P[5, 5]), 0.0)):
+            seed = dataclasses.replace(seed, omega=0.0)
+        self._seed = (at.t, seed)
+        return self._seed
 
     def _target_from(self, t: float, est) -> TargetState | None:
         """The controllers' target from the EKF's estimate ``est`` (None: none): with the
@@ -707,7 +734,8 @@ class ClosedLoop:
             if plan.success:
                 # The tracker's integral (the wind and drag it was holding off) carries over.
                 self.plan, self.last_plan_t = plan, t
-                self.land = LandingController(plan, cfg.landing, integral_accel=self.tracker.integral_accel())
+                self.land = LandingController(plan, cfg.landing, integral_accel=self.tracker.integral_accel(),
+                                              gear_height=cfg.touchdown.gear_height)
             else:  # keep tracking (hovering over the target) and try again next tick
                 self.events.append(LoopEvent(t, "plan failed, tracking instead", plan.reason))
         elif t - self.last_plan_t >= cfg.replan_every_s and t < self.plan.t_end - cfg.replan_every_s:

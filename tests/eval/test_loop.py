@@ -325,13 +325,33 @@ def test_the_search_never_leaves_the_geofence():
     cfg = replace_path(replace_path(load_scenario("fast-geometric"), "scenario.platform.motion.speed", 14.0),
                        "geofence_radius_m", 100.0)
     cfg = replace_path(cfg, "max_time_s", 25.0)
-    res = _geometric_loop(cfg, hide=(5.0, math.inf)).run()
+    loop = _geometric_loop(cfg, hide=(5.0, math.inf))
+    res = loop.run()
     assert res.status == "timeout" and "recover" in [tr.to_mode for tr in res.transitions]
-    known = [r for r in res.rows if r.mode == "track" and not math.isnan(r.est_x)][-1]   # the last estimate
-    far = max(math.hypot(r.x - known.est_x, r.y - known.est_y) for r in res.rows if r.t >= known.t)
+    # the search starts from the estimate at the last measurement (captured before 5 s)
+    t_seed, seed = loop.last_target
+    assert 4.5 < t_seed < 5.0 and seed.omega == 0.0
+    far = max(math.hypot(r.x - seed.p_W[0], r.y - seed.p_W[1]) for r in res.rows if r.t >= t_seed)
     assert 80.0 < far < 100.0
     last = res.rows[-1]
     assert math.hypot(last.vx, last.vy) < 0.5            # holding, not flying on
+
+
+def test_a_search_after_a_glimpse_runs_down_the_road_not_along_a_noise_turn():
+    from alight.config import replace_path
+
+    # 14 m/s, the tag seen only in the first 0.3 s: six measurements leave the filter a yaw
+    # rate of -0.23 rad/s that is noise (its std is larger). The search used to follow it
+    # and its predicted heading (1 s of prediction after the last measurement): 24 m off the
+    # road by 4 s, never re-acquired. It now runs straight from the last measurement's
+    # estimate: within the navigation's bias (~1.7 m here) of the road, re-acquires, lands.
+    cfg = replace_path(load_scenario("fast-geometric"), "scenario.platform.motion.speed", 14.0)
+    loop = _geometric_loop(cfg, hide=(0.3, 3.0))
+    res = loop.run()
+    assert res.touchdown is not None and res.touchdown.success
+    assert any(tr.to_mode == "track" and tr.t > 3.0 for tr in res.transitions)
+    assert max(abs(r.y - r.target_y) for r in res.rows if 0.3 <= r.t <= 4.0) < 4.0
+    assert loop.last_target[1].omega == 0.0
 
 
 def test_search_progress_cruises_then_brakes_to_stop_at_the_fence():
