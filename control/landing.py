@@ -145,7 +145,7 @@ class LandingController:
         self.cfg = cfg
         self.plan = plan
         self.gear_height = float(gear_height)
-        self._level_t0: float | None = None    # when this attempt's level-off began
+        self._levelled = False   # this attempt's level-off has begun (latched)
         self._pc = PositionController(cfg.position)
         if integral_accel is not None:   # the tracker's held-off disturbance (wind): a bumpless hand-over
             self._pc.preload(integral_accel)
@@ -163,16 +163,15 @@ class LandingController:
     def update(self, t: float, dt: float, p_W, v_W,
                target: TargetState) -> tuple[AttitudeCommand, LandingReference, np.ndarray]:
         ref = landing_reference(self.plan, t, target, self.cfg)
-        level = self._level_now(t, p_W, v_W, target)
+        level = self._level_now(p_W, v_W, target)
         max_tilt = math.radians(self.cfg.level_tilt_deg if level else self.cfg.max_tilt_deg)
         cmd, _ = self._pc.update(dt, p_W, v_W, ref.p_W, ref.v_W, ref.a_ff_W, yaw=target.theta, max_tilt=max_tilt)
         return cmd, ref, ref.p_W - np.asarray(p_W, dtype=float)
 
-    def _level_now(self, t: float, p_W, v_W, target: TargetState) -> bool:
+    def _level_now(self, p_W, v_W, target: TargetState) -> bool:
         """:meth:`levelling`, latched: once begun, this attempt stays level to the contact."""
-        if self._level_t0 is None and self.levelling(p_W, v_W, target):
-            self._level_t0 = float(t)
-        return self._level_t0 is not None
+        self._levelled = self._levelled or self.levelling(p_W, v_W, target)
+        return self._levelled
 
     def levelling(self, p_W, v_W, target: TargetState) -> bool:
         """Whether contact is predicted within ``level_lead_s``: the gear's height above the

@@ -359,11 +359,9 @@ class PositionController:
     def _turn_integral(self, yaw: float) -> None:
         """Turn the xy integral with the heading since the last step (it lives in the path's frame)."""
         if self._yaw_I is not None:
-            d = math.remainder(yaw - self._yaw_I, 2.0 * math.pi)
+            d = float(frames.wrap_angle(yaw - self._yaw_I))
             if d != 0.0:
-                c, s = math.cos(d), math.sin(d)
-                ix, iy = self._xy.integral
-                self._xy = dataclasses.replace(self._xy, integral=np.array([c * ix - s * iy, s * ix + c * iy]))
+                self._xy = dataclasses.replace(self._xy, integral=frames.rot_z(d)[:2, :2] @ self._xy.integral)
         self._yaw_I = yaw
 
     def update(self, dt: float, p_W, v_W, p_ref_W, v_ref_W, a_ff_W=(0.0, 0.0, 0.0), yaw: float = 0.0,
