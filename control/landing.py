@@ -5,11 +5,18 @@ quadrotor's offset from the tag ``(x, z)`` along the platform's heading and up, 
 relative velocity ``(xdot, zdot)`` and its acceleration ``(xddot, zddot)`` in the
 moving frame L. The reference in W is formed from the *current* target state
 (estimate or truth), so a target that speeds up, slows down or turns drags the
-reference with it::
+reference with it: the plan is followed in the platform's path frame, whose axes
+turn with the heading at the yaw rate omega (:meth:`~alight.control.pid.TargetState.carried_W`)::
 
     p_ref = p_tag + x e_x + z e_z              e_x: target heading, e_z: up
-    v_ref = v_tag + xdot e_x + zdot e_z         (lateral offset and velocity: 0)
-    a_ff  = xddot e_x + zddot e_z + a_tag      a_tag: the target's centripetal v omega e_y
+    v_ref = v_tag + xdot e_x + zdot e_z + (omega x) e_y      (lateral offset 0)
+    a_ff  = xddot e_x + zddot e_z + a_tag + (2 omega xdot) e_y - (omega^2 x) e_x
+
+with ``a_tag`` the target's forward and centripetal ``v omega e_y`` acceleration. The
+plan itself is solved in the x-z plane without the frame's rotation terms (its dynamics
+do not see them: at 10 m/s on a 30 m circle the Coriolis term 2 omega xdot is
+0.7 m/s^2 at 1 m/s of relative speed, which the feed-forward above supplies and the
+PID holds); they vanish at the touchdown, where x and xdot go to 0.
 
 and a position PID (:class:`alight.control.pid.PositionController`) corrects the
 error ``p_ref - p`` around the feed-forward ``a_ff`` (the plan's thrust and pitch,
@@ -124,10 +131,7 @@ def landing_reference(plan: Plan, t: float, target: TargetState,
         phase = "final"
         dz = cfg.final_descent_speed * (t - plan.t_end)
         s = PlanSample(s.x, 0.0, s.z - dz, -cfg.final_descent_speed, s.a_z, s.theta, 0.0, 0.0)
-    ex, ez = target.e_x, np.array([0.0, 0.0, 1.0])
-    p = target.p_W + s.x * ex + s.z * ez
-    v = target.v_W + s.xdot * ex + s.zdot * ez
-    a = s.xddot * ex + s.zddot * ez + target.a_W
+    p, v, a = target.carried_W((s.x, 0.0, s.z), (s.xdot, 0.0, s.zdot), (s.xddot, 0.0, s.zddot))
     return LandingReference(p, v, a, s, phase)
 
 

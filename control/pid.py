@@ -229,6 +229,24 @@ class TargetState:
         ds = sgn * (s_u + u1 * (tau - h)) - v * tau
         return TargetState(self.p_W + ds * self.e_x, self.theta, sgn * u1, self.omega, self.v_z, sgn * b1)
 
+    def carried_W(self, r_P, v_rel_P=(0.0, 0.0, 0.0),
+                  a_rel_P=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """W position, velocity and acceleration (3,) each of a point at ``r_P`` [m] in the
+        target's axes (forward, left, up; from the tag) that moves in those axes at
+        ``v_rel_P`` [m/s] and ``a_rel_P`` [m/s^2]. The axes turn with the heading at
+        ``omega`` about up, so (rigid-body kinematics in a rotating frame) ``v = v_T +
+        omega x r + v_rel`` and ``a = a_T + omega x (omega x r) + 2 omega x v_rel + a_rel``;
+        the turn rate's own rate is not estimated (taken as 0). A set-point 5 m behind
+        the tag on a 30 m circle at 10 m/s moves 1.7 m/s sideways: left out, the PID lags
+        it."""
+        r, vr, ar = (np.asarray(x, dtype=float).reshape(3) for x in (r_P, v_rel_P, a_rel_P))
+        w = float(self.omega)
+        v_P = vr + w * np.array([-r[1], r[0], 0.0])
+        a_P = ar - w * w * np.array([r[0], r[1], 0.0]) + 2.0 * w * np.array([-vr[1], vr[0], 0.0])
+        ex, ey, ez = self.e_x, self.e_y, np.array([0.0, 0.0, 1.0])
+        to_W = lambda c: c[0] * ex + c[1] * ey + c[2] * ez   # noqa: E731
+        return self.p_W + to_W(r), self.v_W + to_W(v_P), self.a_W + to_W(a_P)
+
     def point_W(self, offset_P) -> np.ndarray:
         """W position of ``offset_P`` (3,) [m] given in P's axes relative to the tag."""
         o = np.asarray(offset_P, dtype=float)

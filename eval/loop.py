@@ -772,7 +772,7 @@ class ClosedLoop:
             off = cfg.track_offset
             if d.mode == "go-around":   # climb back to the go-around height over the target's track
                 off = (off[0], off[1], cfg.mission.go_around_height_m)
-            return tg.point_W(off), tg.v_W, tg.a_W, tg.theta
+            return (*tg.carried_W(off), tg.theta)
         if self.last_target is None:
             # Nothing known yet: keep the course the flight began with (own velocity; the
             # approach starts speed matched behind the platform) and search along it as for

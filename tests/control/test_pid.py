@@ -285,3 +285,26 @@ def test_a_disturbance_fixed_in_the_turning_path_is_held_by_a_path_frame_integra
     if frame == "world":
         s = 1j * w
         assert err == pytest.approx(d / abs(s * s + 3.0 * s + 3.0 + 1.0 / s), rel=0.15)
+
+
+def test_carried_point_moves_with_the_turning_target_as_finite_differences_say():
+    """A point 5 m behind and 1 m left of the tag, moving in the target's axes, on a 30 m
+    circle at 10 m/s: carried_W's velocity and acceleration against central differences
+    of its position along the exact arc (TargetState.predict), within 1e-4."""
+    tg0 = TargetState((3.0, -2.0, 0.5), 0.4, 10.0, omega=10.0 / 30.0, v_z=0.1)
+    r0, vr, ar = np.array([-5.0, 1.0, 3.0]), np.array([1.5, -0.3, -1.0]), np.array([0.4, 0.2, 0.1])
+
+    def p_at(t):
+        return tg0.predict(t).carried_W(r0 + vr * t + 0.5 * ar * t * t)[0]
+
+    h = 1e-3
+    p, v, a = tg0.carried_W(r0, vr, ar)
+    np.testing.assert_allclose(p, p_at(0.0), atol=1e-12)
+    np.testing.assert_allclose(v, (p_at(h) - p_at(-h)) / (2 * h), atol=1e-4)
+    np.testing.assert_allclose(a, (p_at(h) - 2 * p + p_at(-h)) / (h * h), atol=1e-4)
+    # On a straight road (omega 0) it is the plain offset: point_W, v_T + v_rel, a_T + a_rel.
+    st = TargetState((0.0, 0.0, 0.0), 0.0, 14.0, a=-1.0)
+    p, v, a = st.carried_W(r0, vr, ar)
+    np.testing.assert_allclose(p, st.point_W(r0))
+    np.testing.assert_allclose(v, st.v_W + vr)
+    np.testing.assert_allclose(a, st.a_W + ar)

@@ -37,3 +37,29 @@ def test_window_clamp_reset_and_disabled():
     for k in range(40):
         est2.update(0.05 * k, 2.0 * 0.05 * k if k < 20 else 2.0)
     assert est2.value == pytest.approx(0.0, abs=1e-9)
+
+
+def _ar1(rng, rho: float, sigma: float, n: int) -> np.ndarray:
+    e, out = 0.0, []
+    for _ in range(n):
+        e = rho * e + np.sqrt(1.0 - rho ** 2) * rng.normal(0.0, sigma)
+        out.append(e)
+    return np.array(out)
+
+
+def test_correlated_speeds_give_fewer_phantom_slopes_and_ramps_are_still_found(rng):
+    """Successive filter speeds are correlated: constant 5 m/s with AR(1) noise (r = 0.8,
+    0.05 m/s) at 20 Hz. The independent-sample error passes 23-38 % of the windows as a
+    slope, the effective-sample-size error 0.55-0.72 times as many (measured over 40
+    seeds; asserted <= 0.8). A 2.4 m/s^2 ramp under the same noise is found in every
+    window, within 0.6 m/s^2 (worst over the 40 seeds 0.49)."""
+    t = 0.05 * np.arange(1000)
+    noise = _ar1(rng, 0.8, 0.05, t.size)
+    rates = {}
+    for corr in (False, True):
+        est = AlongTrackAcceleration(AccelerationConfig(correlated=corr))
+        rates[corr] = np.mean(np.array([est.update(tk, 5.0 + ek) for tk, ek in zip(t, noise)])[10:] != 0.0)
+    assert rates[True] <= 0.8 * rates[False] and rates[False] > 0.1, rates
+    est = AlongTrackAcceleration()
+    a = np.array([est.update(tk, 2.0 + 2.4 * tk + ek) for tk, ek in zip(t[:60], noise[:60])])[12:]
+    assert np.all(np.abs(a - 2.4) < 0.6), a
