@@ -511,3 +511,23 @@ def test_a_stop_and_go_platform_is_landed_on_with_its_acceleration_fed_forward()
     old = replace_path(replace_path(cfg, "ekf.q_v", 0.1), "acceleration.enabled", False)
     res_old = ClosedLoop(old).run()
     assert not (res_old.status == "touchdown" and res_old.touchdown.success), res_old.status
+
+
+def test_the_nested_pad_keeps_the_target_in_view_through_stop_and_go_braking():
+    # Stop-and-go at 10 m/s (0-10 m/s at up to 3.9 m/s^2), the default scenario with the
+    # geometric camera, seed 2. Braking, the quadrotor overshoots the tag by ~1 m at its 3 m
+    # tracking height and the frame's edge cuts the single 0.5 m tag: a landing aborted
+    # (tag unseen), the filter then drops the target in track (10.9 s), no touchdown in 20 s
+    # (in 30 s: dropped three times, never landed).
+    # The paper's nested pad (a 0.12 m tag inside the 0.6 m one) keeps the inner tag in view:
+    # never lost, lands on the second attempt.
+    from alight.config import replace_path
+
+    cfg = dataclasses.replace(load_scenario("default"), camera_mode="geometric", seed=2, max_time_s=20.0)
+    for key, value in (("scenario.platform.motion.profile", "stop-and-go"), ("scenario.platform.motion.speed", 10.0)):
+        cfg = replace_path(cfg, key, value)
+    single = ClosedLoop(cfg).run()
+    nested = ClosedLoop(replace_path(cfg, "scenario.tag.pad", "tagCustom48h12-2level")).run()
+    lost = [sum(tr.to_mode == "recover" for tr in r.transitions) for r in (single, nested)]
+    assert lost[0] >= 1 and single.touchdown is None
+    assert lost[1] == 0 and nested.touchdown is not None and nested.touchdown.success
