@@ -243,14 +243,16 @@ class TargetState:
         w = float(self.omega)
         v_P = vr + w * np.array([-r[1], r[0], 0.0])
         a_P = ar - w * w * np.array([r[0], r[1], 0.0]) + 2.0 * w * np.array([-vr[1], vr[0], 0.0])
-        ex, ey, ez = self.e_x, self.e_y, np.array([0.0, 0.0, 1.0])
-        to_W = lambda c: c[0] * ex + c[1] * ey + c[2] * ez   # noqa: E731
-        return self.p_W + to_W(r), self.v_W + to_W(v_P), self.a_W + to_W(a_P)
+        R = self._axes_W()
+        return self.p_W + R @ r, self.v_W + R @ v_P, self.a_W + R @ a_P
 
     def point_W(self, offset_P) -> np.ndarray:
         """W position of ``offset_P`` (3,) [m] given in P's axes relative to the tag."""
-        o = np.asarray(offset_P, dtype=float)
-        return self.p_W + o[0] * self.e_x + o[1] * self.e_y + np.array([0.0, 0.0, o[2]])
+        return self.p_W + self._axes_W() @ np.asarray(offset_P, dtype=float).reshape(3)
+
+    def _axes_W(self) -> np.ndarray:
+        """(3, 3): the target's axes (forward e_x, left e_y, up) as columns in W."""
+        return np.column_stack([self.e_x, self.e_y, [0.0, 0.0, 1.0]])
 
 
 # --------------------------------------------------------------------------- position control
