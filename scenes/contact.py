@@ -180,6 +180,9 @@ def _feet_over(p_W, R_WB, feet: np.ndarray, ps: PlatformState, deck):
 
 def first_contact(p_W, R_WB, ps: PlatformState, deck, cfg: TouchdownConfig) -> bool:
     """Whether a foot of a body at ``p_W`` (3,), ``R_WB`` (3, 3) is at or below the surface under it."""
+    reach = math.sqrt(cfg.gear_half_length ** 2 + cfg.gear_half_width ** 2 + cfg.gear_height ** 2)
+    if float(p_W[2]) - reach > max(deck.deck_height, 0.0):
+        return False   # no foot can reach the surface (the loop asks at every physics step)
     f, _, surface = _feet_over(p_W, R_WB, feet_B(cfg), ps, deck)
     return bool(np.any(f[:, 2] <= surface))
 
@@ -210,68 +213,104 @@ def _first_report(q, ps: PlatformState, deck, cfg: TouchdownConfig) -> Touchdown
                      penetration=float(surf[low] - f[low, 2]), failure_mode=mode, t_end=q.t if mode else None)
 
 
-def _hat(w: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+# The settling loop runs ~2000 steps a second of contact on a 3-vector state: it works on
+# Python floats (tuples, R as its three rows), ~10x cheaper here than numpy's small-array
+# calls; the math is the numpy version's, term for term.
 
 
-def _exp_so3(w: np.ndarray) -> np.ndarray:
-    th = float(np.linalg.norm(w))
-    K = _hat(w)
-    if th < 1e-12:
-        return np.eye(3) + K
-    return np.eye(3) + math.sin(th) / th * K + (1.0 - math.cos(th)) / (th * th) * (K @ K)
+def _mv(R, x):
+    """R @ x for R as rows (3 tuples), x (3,)."""
+    return (R[0][0] * x[0] + R[0][1] * x[1] + R[0][2] * x[2],
+            R[1][0] * x[0] + R[1][1] * x[1] + R[1][2] * x[2],
+            R[2][0] * x[0] + R[2][1] * x[1] + R[2][2] * x[2])
+
+
+def _mtv(R, x):
+    """R^T @ x for R as rows, x (3,)."""
+    return (R[0][0] * x[0] + R[1][0] * x[1] + R[2][0] * x[2],
+            R[0][1] * x[0] + R[1][1] * x[1] + R[2][1] * x[2],
+            R[0][2] * x[0] + R[1][2] * x[1] + R[2][2] * x[2])
+
+
+def _rotate_by(R, w):
+    """R @ exp([w]x) (Rodrigues) for R as rows, w (3,) [rad]."""
+    th = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    a, b = (1.0, 0.0) if th < 1e-12 else (math.sin(th) / th, (1.0 - math.cos(th)) / (th * th))
+    x, y, z = w
+    # I + a K + b K^2, K = [w]x, K^2 = w w^T - |w|^2 I
+    M = ((1.0 - b * (y * y + z * z), -a * z + b * x * y, a * y + b * x * z),
+         (a * z + b * x * y, 1.0 - b * (x * x + z * z), -a * x + b * y * z),
+         (-a * y + b * x * z, a * x + b * y * z, 1.0 - b * (x * x + y * y)))
+    return tuple(tuple(r[0] * M[0][j] + r[1] * M[1][j] + r[2] * M[2][j] for j in range(3)) for r in R)
 
 
 @dataclass
 class _Body:
-    """The rigid body's state while settling: p, v (3,) in W, R_WB (3, 3), w_B (3,) body rate."""
+    """The rigid body's state while settling: p, v (3,) in W, R_WB as its rows, w_B (3,) body rate."""
 
-    p: np.ndarray
-    v: np.ndarray
-    R: np.ndarray
-    w: np.ndarray
-
-
-def _contact_forces(b: _Body, ps: PlatformState, deck, cfg: TouchdownConfig, feet: np.ndarray):
-    """(force_W (3,), torque_B (3,), normal forces (4,), each foot over the deck (4,), feet_W)."""
-    f, over, surf = _feet_over(b.p, b.R, feet, ps, deck)
-    r_W = f - b.p
-    vf = b.v + np.cross(b.R @ b.w, r_W)
-    pen = surf - f[:, 2]
-    n = np.where(pen > 0.0, np.maximum(0.0, cfg.stiffness_n_per_m * pen - cfg.damping_ns_per_m * vf[:, 2]), 0.0)
-    u = (vf - _deck_velocity(f, ps))[:, :2]
-    ft = -cfg.friction_mu * n[:, None] * u / np.sqrt((u * u).sum(axis=1) + cfg.friction_eps ** 2)[:, None]
-    F = np.column_stack([ft, n])
-    torque_B = b.R.T @ np.cross(r_W, F).sum(axis=0)
-    return F.sum(axis=0), torque_B, n, over, f
+    p: tuple
+    v: tuple
+    R: tuple
+    w: tuple
 
 
-def _aero_and_thrust(b: _Body, thrust: float, wind_W: np.ndarray, plant) -> np.ndarray:
+def _contact_forces(b: _Body, ps: PlatformState, deck, cfg: TouchdownConfig, feet):
+    """(force_W (3,), torque_B (3,), normal forces (4,), each foot over the deck (4,), the
+    feet's heights [m] (4,)) of the feet ``feet`` (4 rows of (3,) in B)."""
+    R, p, v = b.R, b.p, b.v
+    wx, wy, wz = _mv(R, b.w)
+    c, s = math.cos(ps.theta), math.sin(ps.theta)
+    hx, hy = 0.5 * deck.deck_size[0], 0.5 * deck.deck_size[1]
+    k, d, mu, eps2 = cfg.stiffness_n_per_m, cfg.damping_ns_per_m, cfg.friction_mu, cfg.friction_eps ** 2
+    Fx = Fy = Fz = tx = ty = tz = 0.0
+    normals, over, heights = [], [], []
+    for foot in feet:
+        rx, ry, rz = _mv(R, foot)
+        fz = p[2] + rz
+        dx, dy = p[0] + rx - ps.x, p[1] + ry - ps.y
+        on = abs(c * dx + s * dy) <= hx and abs(-s * dx + c * dy) <= hy
+        pen = (deck.deck_height if on else 0.0) - fz
+        # the foot's velocity v + w x r; its slip against the deck point (v e_theta + omega x r)
+        n = max(0.0, k * pen - d * (v[2] + wx * ry - wy * rx)) if pen > 0.0 else 0.0
+        ux = v[0] + wy * rz - wz * ry - (ps.v * c - ps.omega * dy)
+        uy = v[1] + wz * rx - wx * rz - (ps.v * s + ps.omega * dx)
+        f = -mu * n / math.sqrt(ux * ux + uy * uy + eps2)
+        gx, gy = f * ux, f * uy
+        Fx, Fy, Fz = Fx + gx, Fy + gy, Fz + n
+        tx, ty, tz = tx + (ry * n - rz * gy), ty + (rz * gx - rx * n), tz + (rx * gy - ry * gx)
+        normals.append(n)
+        over.append(on)
+        heights.append(fz)
+    return (Fx, Fy, Fz), _mtv(R, (tx, ty, tz)), normals, over, heights
+
+
+def _aero_and_thrust(b: _Body, thrust: float, wind_W, plant):
     """Mass-normalised thrust plus body-frame drag (the plant's model) [m/s^2] in W."""
-    u = (b.R.T @ (b.v - wind_W)).tolist()
-    return b.R @ (np.array([0.0, 0.0, thrust]) - np.array(body_drag(*u, plant.drag)))
+    dx, dy, dz = body_drag(*_mtv(b.R, (b.v[0] - wind_W[0], b.v[1] - wind_W[1], b.v[2] - wind_W[2])), plant.drag)
+    return _mv(b.R, (-dx, -dy, thrust - dz))
 
 
-def _attitude_torque(b: _Body, thrust: float, plant) -> np.ndarray:
-    """The autopilot levelling roll and pitch (module doc) [N m] in B."""
-    yaw = math.atan2(b.R[1, 0], b.R[0, 0])
-    Rd = frames.rot_z(yaw)
-    E = Rd.T @ b.R - b.R.T @ Rd
-    e = 0.5 * np.array([E[2, 1], E[0, 2], 0.0])
+def _attitude_torque(b: _Body, thrust: float, plant):
+    """The autopilot levelling roll and pitch (module doc) [N m] in B: the error
+    e = vee(Rd^T R - R^T Rd) / 2 against Rd = Rz(yaw), written out."""
+    R = b.R
+    yaw = math.atan2(R[1][0], R[0][0])
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    ex = 0.5 * (R[2][1] + sy * R[0][2] - cy * R[1][2])
+    ey = 0.5 * (cy * R[0][2] + sy * R[1][2] - R[2][0])
     wn = 1.0 / plant.tau_attitude
-    J = np.asarray(plant.inertia_kgm2, dtype=float)
+    J = plant.inertia_kgm2
     auth = min(1.0, abs(thrust) / plant.g)   # reversed motors steer as well
-    return auth * J * (-wn * wn * e - 2.0 * wn * np.array([b.w[0], b.w[1], 0.0]))
+    return (auth * J[0] * (-wn * wn * ex - 2.0 * wn * b.w[0]), auth * J[1] * (-wn * wn * ey - 2.0 * wn * b.w[1]), 0.0)
 
 
-def _verdict(b: _Body, deck, cfg: TouchdownConfig, over: np.ndarray, f: np.ndarray,
-             tip: tuple[float, float]) -> str | None:
+def _verdict(b: _Body, deck, cfg: TouchdownConfig, over, heights, tip: tuple[float, float]) -> str | None:
     """A failure seen now, or None."""
-    if np.any(~over & (f[:, 2] < deck.deck_height - 0.05)):
+    if any(not o and z < deck.deck_height - 0.05 for o, z in zip(over, heights)):
         return "off the edge"
     # The deck is level: the body's roll and pitch relative to it are those of the deck's
     # normal seen from the body, z_B . e_z etc. (magnitudes are what the tip-over test needs).
-    z_up_B = b.R[2, :]                      # world z in body axes
+    z_up_B = b.R[2]                      # world z in body axes
     roll = math.atan2(z_up_B[1], z_up_B[2])
     pitch = math.atan2(-z_up_B[0], math.hypot(z_up_B[1], z_up_B[2]))
     m = math.radians(cfg.tip_margin_deg)
@@ -307,49 +346,64 @@ def settle(q, ps: PlatformState, motion: _motion.MotionConfig, deck, plant, cfg:
     first = _first_report(q, ps, deck, cfg)
     if first.failure_mode is not None:
         return first
-    b = _Body(np.array(q.p_W, dtype=float), np.array(q.v_W, dtype=float), np.array(q.R_WB), np.zeros(3))
-    feet, tip = feet_B(cfg), tip_over_angles(cfg)
-    J = np.asarray(plant.inertia_kgm2, dtype=float)
-    wind = np.asarray(wind_W, dtype=float)
-    h = 1.0 / cfg.rate_hz
+    R0 = np.asarray(q.R_WB, dtype=float)
+    b = _Body(tuple(float(x) for x in q.p_W), tuple(float(x) for x in q.v_W),
+              tuple(tuple(float(x) for x in r) for r in R0), (0.0, 0.0, 0.0))
+    feet, tip = tuple(tuple(float(x) for x in f) for f in feet_B(cfg)), tip_over_angles(cfg)
+    J = tuple(float(x) for x in plant.inertia_kgm2)
+    wind = tuple(float(x) for x in wind_W)
+    h, m, g = 1.0 / cfg.rate_hz, plant.mass_kg, plant.g
     peak = rest = airborne = 0.0
     mode = None
     n_steps = int(math.ceil(cfg.max_settle_s * cfg.rate_hz))
     for k in range(1, n_steps + 1):
         thrust = contact_thrust_at(k * h, q.thrust, contact_thrust, ramp_s, cfg.motor_tau_s)
-        F, tq, n, over, f = _contact_forces(b, ps, deck, cfg, feet)
-        peak = max(peak, float(n.sum()))
-        a = _aero_and_thrust(b, thrust, wind, plant) + F / plant.mass_kg - np.array([0.0, 0.0, plant.g])
-        tau = tq + _attitude_torque(b, thrust, plant)
-        b.v = b.v + h * a
-        b.p = b.p + h * b.v
-        b.w = b.w + h * (tau - np.cross(b.w, J * b.w)) / J
-        b.R = b.R @ _exp_so3(h * b.w)
+        F, tq, n, over, heights = _contact_forces(b, ps, deck, cfg, feet)
+        peak = max(peak, sum(n))
+        at = _aero_and_thrust(b, thrust, wind, plant)
+        ta = _attitude_torque(b, thrust, plant)
+        a = (at[0] + F[0] / m, at[1] + F[1] / m, at[2] + F[2] / m - g)
+        b.v = tuple(vi + h * ai for vi, ai in zip(b.v, a))
+        b.p = tuple(pi + h * vi for pi, vi in zip(b.p, b.v))
+        w = b.w
+        Jw = (J[0] * w[0], J[1] * w[1], J[2] * w[2])
+        gyro = (w[1] * Jw[2] - w[2] * Jw[1], w[2] * Jw[0] - w[0] * Jw[2], w[0] * Jw[1] - w[1] * Jw[0])
+        b.w = tuple(wi + h * (qi + ai - gi) / Ji for wi, qi, ai, gi, Ji in zip(w, tq, ta, gyro, J))
+        b.R = _rotate_by(b.R, (h * b.w[0], h * b.w[1], h * b.w[2]))
         ps = _motion.advance(motion, ps, h, substep=h)
-        mode = _verdict(b, deck, cfg, over, f, tip)
+        mode = _verdict(b, deck, cfg, over, heights, tip)
         if mode is not None:
             break
-        airborne = airborne + h if not np.any(n > 0.0) else 0.0
+        airborne = airborne + h if not any(x > 0.0 for x in n) else 0.0
         if airborne >= cfg.bounce_s:
             mode = "bounced off"
             break
-        v_rel = b.v - _deck_velocity(b.p[None], ps)[0]
-        still = (np.all(n > 0.0) and float(np.linalg.norm(v_rel)) < cfg.settle_speed
-                 and float(np.linalg.norm(b.w[:2])) < math.radians(cfg.settle_rate_deg))
-        rest = rest + h if still else 0.0
+        rest = rest + h if _at_rest(b, ps, n, cfg) else 0.0
         if rest >= cfg.settle_hold_s:
             break
     return _outcome(first, b, ps, deck, cfg, feet, mode, rest, peak, q.t + k * h)
 
 
-def _outcome(first: Touchdown, b: _Body, ps: PlatformState, deck, cfg: TouchdownConfig, feet: np.ndarray,
+def _at_rest(b: _Body, ps: PlatformState, normals, cfg: TouchdownConfig) -> bool:
+    """All feet loaded, the body still relative to the deck point under it, its roll and
+    pitch rates small."""
+    if not all(x > 0.0 for x in normals):
+        return False
+    vx = b.v[0] - (ps.v * math.cos(ps.theta) - ps.omega * (b.p[1] - ps.y))
+    vy = b.v[1] - (ps.v * math.sin(ps.theta) + ps.omega * (b.p[0] - ps.x))
+    return (math.sqrt(vx * vx + vy * vy + b.v[2] * b.v[2]) < cfg.settle_speed
+            and math.hypot(b.w[0], b.w[1]) < math.radians(cfg.settle_rate_deg))
+
+
+def _outcome(first: Touchdown, b: _Body, ps: PlatformState, deck, cfg: TouchdownConfig, feet,
              mode: str | None, rest: float, peak: float, t_end: float) -> Touchdown:
-    off = _deck_local(b.p[None], ps)[0]
+    p, R = np.array(b.p), np.array(b.R)
+    off = _deck_local(p[None], ps)[0]
     off.setflags(write=False)
     settle_time = None
     if mode is None and rest >= cfg.settle_hold_s:
         settle_time = t_end - first.t - cfg.settle_hold_s
-        inside = _feet_over(b.p, b.R, feet, ps, deck)[1]
+        inside = _feet_over(p, R, np.array(feet), ps, deck)[1]
         if not np.all(inside):
             mode = "off the edge"
     elif mode is None:
