@@ -15,14 +15,20 @@ AR(1) speeds (r = 0.8): phantom slopes on a constant speed 0.55-0.72 times as of
 without; 10 samples estimate r with a downward bias, so not all of them go (the
 acceleration in the filter's state, below, is the full answer).
 
-Why a slope of the estimate and not an eighth state: the filter's kernels
-(:mod:`alight.estimation.kernels`) are written out for the paper's 7 states, twice
-compiled and tested against their references; an acceleration state (a constant-
-acceleration arc, its Jacobians and Van Loan noise) is the better model and the next step.
 The slope's cost is lag: it estimates the acceleration at the window's middle
-(``window_s / 2`` late), on top of the speed's own lag; for the default 0.5 s window on
-a stop-and-go cycle of 8 s that is a phase lag of ~11 deg. Flight software only: it reads
-the EKF's output, never the truth.
+(``window_s / 2`` late), on top of the speed's own lag. :class:`KinematicAcceleration`
+(``method = "kinematic"``) has less: a constant-acceleration Kalman filter on the tag
+positions the EKF accepted, along its heading: the along-track part of a filter with the
+acceleration in its state, run beside the paper's 7 states (whose kernels,
+:mod:`alight.estimation.kernels`, are written out for them) instead of inside them. Its
+lag is set by the jerk intensity; no significance test (``kinematic_significance = 0``) is what
+lets it see a braking onset at all (its posterior std, which grows with the jerk
+intensity, is no noise floor). Measured on rendered stop-and-go landings at 10 m/s
+(bench/RESULTS.md): at the last measurement before a blind final descent the window
+slope was 0.8-1.4 m/s^2 short of the braking, the kinematic filter 0.4-0.75 (``jerk_psd``
+10); the true acceleration there (an oracle, for the diagnosis only) lands every one of
+those flights. Flight software only: both read the EKF's output and its accepted
+measurements, never the truth.
 """
 
 from __future__ import annotations
@@ -30,15 +36,35 @@ from __future__ import annotations
 import collections
 import math
 
+import numpy as np
+
 from ..config import configclass, param
 
-__all__ = ["AccelerationConfig", "AlongTrackAcceleration"]
+__all__ = ["AccelerationConfig", "AlongTrackAcceleration", "KinematicAcceleration", "METHODS"]
+
+METHODS = ("window", "kinematic")
 
 
 @configclass
 class AccelerationConfig:
     enabled: bool = param(True, doc="estimate the platform's forward acceleration for the controllers' "
                                     "feed-forward (False: 0, the constant-speed model alone)")
+    method: str = param("window", choices=METHODS,
+                        doc="'window': the slope of the EKF's speed (AlongTrackAcceleration); 'kinematic': a "
+                            "constant-acceleration Kalman filter on the accepted tag positions along the track "
+                            "(KinematicAcceleration)")
+    jerk_psd: float = param(10.0, gt=0.0, le=1e6,
+                            doc="[m^2/s^5] 'kinematic': intensity of the white jerk driving the acceleration "
+                                "(chosen: bench/bench_acceleration.py; a stop-and-go platform at 10 m/s jerks "
+                                "up to 3.1 m/s^3)")
+    kinematic_significance: float = param(0.0, ge=0.0, le=100.0,
+                                          doc="'kinematic': an acceleration within this many of the filter's "
+                                              "posterior standard deviations of 0 reads as 0 (0: none; that std "
+                                              "grows with jerk_psd and is no noise floor: at 2 a stop-and-go "
+                                              "braking onset reads 0; chosen 0, bench/RESULTS.md)")
+    initial_sigma_mps2: float = param(3.0, gt=0.0, le=50.0,
+                                      doc="[m/s^2] 'kinematic': the acceleration's prior std at a (re)start "
+                                          "(chosen: about the most a stop-and-go platform does, 0.4 g)")
     window_s: float = param(0.5, gt=0.0, le=10.0,
                             doc="[s] least-squares window over the EKF's speed (10 detections at 20 Hz: "
                                 "shorter is noisier, longer lags more; chosen)")
@@ -121,3 +147,82 @@ class AlongTrackAcceleration:
         rho = min(max(rho, 0.0), self.cfg.max_correlation)
         n_eff = n * (1.0 - rho) / (1.0 + rho)
         return math.sqrt(res2 / max(n_eff - 2.0, 1.0) / stt)
+
+
+class KinematicAcceleration:
+    """The platform's forward acceleration from its measured positions: a constant-
+    acceleration Kalman filter (state ``[s, v, a]`` along the track, white jerk of
+    intensity ``jerk_psd``; Bar-Shalom et al. 2001, sec. 6.2.3) on the tag positions the
+    target EKF accepted.
+
+    The paper's 7-state EKF has no acceleration, so its speed lags a braking platform and
+    the window slope of that speed (:class:`AlongTrackAcceleration`) lags twice: at the
+    moment a stop-and-go landing goes blind (the quadrotor's own shadow on the tag, the
+    last 0.6 m) it read 0 where the platform braked at 1.1-1.2 m/s^2 (bench/RESULTS.md).
+    This filter is the along-track part of the model with the acceleration in the state,
+    run beside the 7-state filter on the same measurements, not a replacement of it.
+
+    ``add(t, z_W, theta, var)``: a measurement captured at ``t`` [s] (increasing; an older
+    one is ignored) of the tag at ``z_W`` (3,) [m] in W, the EKF's heading ``theta`` [rad]
+    then and the measurement's variance ``var`` [m^2] along it. The track coordinate ``s``
+    is summed from successive measurements' displacements along the heading, so a turning
+    platform is followed along its arc. Returns ``value``: the filtered acceleration
+    [m/s^2], read as 0 unless it stands ``kinematic_significance`` of its posterior standard
+    deviations clear of 0 (by default always kept), clamped to ``max_abs_mps2``. ``reset()`` when the estimate is lost."""
+
+    def __init__(self, cfg: AccelerationConfig = AccelerationConfig()):
+        self.cfg = cfg
+        self.reset()
+
+    def reset(self) -> None:
+        self.value = 0.0
+        self._t: float | None = None
+        self._z = (0.0, 0.0)       # the last measurement's (x, y) [m] in W
+        self._s = 0.0              # the measured track coordinate [m] summed so far
+        self._x = np.zeros(3)      # [s, v, a]
+        self._P = np.zeros((3, 3))
+
+    def add(self, t: float, z_W, theta: float, var: float) -> float:
+        cfg = self.cfg
+        if not cfg.enabled or not all(math.isfinite(float(u)) for u in (t, z_W[0], z_W[1], theta, var)):
+            return self.value
+        t, zx, zy = float(t), float(z_W[0]), float(z_W[1])
+        if self._t is not None and t <= self._t:
+            return self.value
+        if self._t is None:    # s = 0 here; the speed from the next measurements (a flat prior)
+            self._t, self._z, self._s = t, (zx, zy), 0.0
+            self._x = np.zeros(3)
+            self._P = np.diag([var, 1e4, cfg.initial_sigma_mps2 ** 2])
+            return self.value
+        self._s += math.cos(theta) * (zx - self._z[0]) + math.sin(theta) * (zy - self._z[1])
+        self._predict(t - self._t)
+        self._update(self._s, var)
+        self._t, self._z = t, (zx, zy)
+        a, sd = float(self._x[2]), math.sqrt(max(float(self._P[2, 2]), 0.0))
+        k = cfg.kinematic_significance
+        self.value = 0.0 if abs(a) <= k * sd else max(-cfg.max_abs_mps2, min(cfg.max_abs_mps2, a))
+        return self.value
+
+    @property
+    def speed(self) -> float | None:
+        """The filter's forward speed [m/s] at the last measurement (None before two)."""
+        return None if self._t is None or self._P[1, 1] > 1e3 else float(self._x[1])
+
+    def _predict(self, dt: float) -> None:
+        """The constant-acceleration step with the white-jerk noise's exact discretisation."""
+        F = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+        d2, d3 = dt * dt, dt ** 3
+        Q = self.cfg.jerk_psd * np.array([[d3 * d2 / 20.0, d2 * d2 / 8.0, d3 / 6.0],
+                                          [d2 * d2 / 8.0, d3 / 3.0, d2 / 2.0],
+                                          [d3 / 6.0, d2 / 2.0, dt]])
+        self._x = F @ self._x
+        self._P = F @ self._P @ F.T + Q
+
+    def _update(self, s_meas: float, var: float) -> None:
+        """Joseph-form update on the track coordinate (H = [1, 0, 0])."""
+        P = self._P
+        K = P[:, 0] / (P[0, 0] + var)
+        self._x = self._x + K * (s_meas - self._x[0])
+        IKH = np.eye(3) - np.outer(K, [1.0, 0.0, 0.0])
+        P = IKH @ P @ IKH.T + var * np.outer(K, K)
+        self._P = 0.5 * (P + P.T)

@@ -63,7 +63,7 @@ from ..control import (AttitudeCommand, LandingConfig, LandingController, Missio
 from ..control.mission import Transition
 from ..control.planner import Plan
 from ..detector.pipeline import DetectorConfig, parse_variant
-from ..estimation.acceleration import AccelerationConfig, AlongTrackAcceleration
+from ..estimation.acceleration import AccelerationConfig, AlongTrackAcceleration, KinematicAcceleration
 from ..estimation.chain import GimbalAngles, GimbalMount, tag_position_W
 from ..estimation.consistency import normalised_squared
 from ..estimation.ekf import EKFConfig, TargetEKF
@@ -469,6 +469,8 @@ class ClosedLoop:
         qh, qz = self.own_noise.frame_q()
         self.ekf = TargetEKF(dataclasses.replace(cfg.ekf, q_frame=(cfg.ekf.q_frame[0] + qh, cfg.ekf.q_frame[1] + qz)))
         self.accel = AlongTrackAcceleration(cfg.acceleration)   # the platform's, from the EKF's speed
+        # or from the accepted tag positions (acceleration.method = "kinematic")
+        self.kin = KinematicAcceleration(cfg.acceleration) if cfg.acceleration.method == "kinematic" else None
         self.t_last_update: float | None = None   # capture time of the last measurement the EKF accepted
         self.t_accel_fed: float | None = None     # the last of those the acceleration estimate was fed
         self.poses = PoseHistory()
@@ -640,6 +642,8 @@ class ClosedLoop:
                 self.det_since_ctrl = True
                 if res.accepted:
                     self.t_last_update = max(m.t_capture, self.t_last_update or -math.inf)
+                    if self.kin is not None:
+                        self._feed_kinematic(m)
                 self.n_gated += res.status == "gated"
                 self.n_too_old += res.status == "too_old"
             if f.fault is not None and f.fault.false_kind is not None:
@@ -647,6 +651,20 @@ class ClosedLoop:
             self._log_frame(f, m, res)
         if self.step_index % self.n_ekf == 0 and ekf.initialised:
             ekf.predict_to(t)
+
+    def platform_acceleration(self) -> float:
+        """The platform's forward acceleration [m/s^2] at the last accepted measurement."""
+        return self.accel.value if self.kin is None else self.kin.value
+
+    def _feed_kinematic(self, m: Measurement) -> None:
+        """An accepted measurement to the kinematic acceleration filter, along the EKF's
+        heading, with its variance along it (the measurement's covariance, else the EKF's)."""
+        est = self.ekf.estimate()
+        if est is None:
+            return
+        e = np.array([math.cos(est.theta), math.sin(est.theta), 0.0])
+        var = (float(e @ m.R_W @ e) if m.R_W is not None else self.cfg.ekf.meas_sigma_m[0] ** 2)
+        self.kin.add(m.t_capture, m.z_W, est.theta, var)
 
     def _log_frame(self, f: InFlight, m: Measurement | None, res, arrived: bool = True) -> None:
         z = None if m is None else tuple(float(v) for v in m.z_W)
@@ -702,7 +720,7 @@ class ClosedLoop:
         if self._seed is not None and self._seed[0] == tu:
             return self._seed
         at = self.ekf.estimate_at(tu) or est
-        seed = TargetState.from_estimate(at, self.accel.value)
+        seed = TargetState.from_estimate(at, self.platform_acceleration())
         if abs(seed.omega) < self.cfg.search_omega_significance * math.sqrt(max(float(at.P[5, 5]), 0.0)):
             seed = dataclasses.replace(seed, omega=0.0)
         self._seed = (at.t, seed)
@@ -716,12 +734,14 @@ class ClosedLoop:
         predicts at constant speed."""
         if est is None:
             self.accel.reset()
+            if self.kin is not None:
+                self.kin.reset()
             return None
         tu = self.t_last_update
         if tu is not None and tu != self.t_accel_fed:   # a measurement corrected the filter: its speed
             self.accel.update(tu, est.v)
             self.t_accel_fed = tu
-        target = TargetState.from_estimate(est, self.accel.value)
+        target = TargetState.from_estimate(est, self.platform_acceleration())
         if tu is not None:
             target = target.accelerated(t - tu, self.cfg.acceleration.hold_max_s)
         return target

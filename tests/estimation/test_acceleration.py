@@ -63,3 +63,72 @@ def test_correlated_speeds_give_fewer_phantom_slopes_and_ramps_are_still_found(r
     est = AlongTrackAcceleration()
     a = np.array([est.update(tk, 2.0 + 2.4 * tk + ek) for tk, ek in zip(t[:60], noise[:60])])[12:]
     assert np.all(np.abs(a - 2.4) < 0.6), a
+
+
+# --------------------------------------------------------------------------- kinematic
+
+
+def _kin(**kw):
+    from alight.estimation.acceleration import KinematicAcceleration
+    return KinematicAcceleration(AccelerationConfig(method="kinematic", **kw))
+
+
+def test_kinematic_filter_follows_a_braking_platform_from_its_positions_without_bias(rng):
+    """Positions along a 30 deg heading at 20 Hz, 1 cm noise, braking at 2.0 m/s^2 from
+    20 m/s (the default jerk intensity): over t = 2-10 s the acceleration's mean error is
+    within 0.1 m/s^2 and its RMS under 0.7, the speed's within 0.03 and 0.13 m/s (the
+    constant-acceleration filter has no steady-state bias; measured over 5 seeds: means
+    within 0.01 and 0.001, RMS 0.47-0.57 and 0.08-0.10)."""
+    est, th = _kin(), np.radians(30.0)
+    da, dv = [], []
+    for k in range(200):
+        t = 0.05 * k
+        s = 20.0 * t - 1.0 * t * t
+        z = np.array([s * np.cos(th), s * np.sin(th), 0.5]) + rng.normal(0.0, 0.01, 3)
+        a = est.add(t, z, th, 0.01 ** 2)
+        if t >= 2.0:
+            da.append(a + 2.0)
+            dv.append(est.speed - (20.0 - 2.0 * t))
+    assert abs(np.mean(da)) < 0.1 and np.sqrt(np.mean(np.square(da))) < 0.7
+    assert abs(np.mean(dv)) < 0.03 and np.sqrt(np.mean(np.square(dv))) < 0.13
+
+
+def test_kinematic_filter_reads_no_acceleration_at_constant_speed_on_a_turn(rng):
+    """A 30 m circle at 10 m/s, heading from the truth, 1 cm noise: the track coordinate
+    follows the arc (summed displacements along the heading), so no phantom acceleration
+    from the turning: its mean within 0.05 m/s^2 of 0 (measured within 0.006 over 5
+    seeds), the speed's RMS error under 0.13 m/s (measured 0.08-0.10). With a significance
+    test of 2 posterior standard deviations it reads exactly 0 in >= 95% of the
+    measurements (measured 100%)."""
+    for k_sig in (0.0, 2.0):
+        est = _kin(kinematic_significance=k_sig)
+        acc, speeds = [], []
+        for k in range(400):
+            t = 0.05 * k
+            th = 10.0 / 30.0 * t
+            z = np.array([30.0 * np.sin(th), 30.0 * (1.0 - np.cos(th)), 0.5]) + rng.normal(0.0, 0.01, 3)
+            a = est.add(t, z, th, 0.01 ** 2)
+            if t >= 2.0:
+                acc.append(a)
+                speeds.append(est.speed - 10.0)
+        if k_sig == 0.0:
+            assert abs(np.mean(acc)) < 0.05
+            assert np.sqrt(np.mean(np.square(speeds))) < 0.13
+        else:
+            assert np.mean(np.array(acc) == 0.0) >= 0.95
+
+
+def test_kinematic_filter_ignores_old_and_invalid_input_and_resets():
+    est = _kin()
+    assert est.speed is None and est.add(0.0, (0.0, 0.0, 0.0), 0.0, 1e-4) == 0.0
+    for k in range(1, 40):
+        t = 0.05 * k
+        est.add(t, (4.0 * t * t, 0.0, 0.0), 0.0, 1e-4)      # a = 8 m/s^2: clamped to 6
+    a = est.value
+    assert a == pytest.approx(6.0, abs=1e-9)
+    assert est.add(1.0, (100.0, 0.0, 0.0), 0.0, 1e-4) == a          # older than the last: ignored
+    assert est.add(2.5, (float("nan"), 0.0, 0.0), 0.0, 1e-4) == a   # not finite: ignored
+    est.reset()
+    assert est.value == 0.0 and est.speed is None
+    off = _kin(enabled=False)
+    assert [off.add(0.05 * k, (3.0 * (0.05 * k) ** 2, 0.0, 0.0), 0.0, 1e-4) for k in range(40)][-1] == 0.0

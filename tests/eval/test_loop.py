@@ -503,7 +503,7 @@ def test_a_stop_and_go_platform_is_landed_on_with_its_acceleration_fed_forward()
     pairs = []
     while loop.tick():
         if loop.mission.mode == "track" and loop.step_index % 10 == 0:
-            pairs.append((_motion.acceleration(cfg.scenario.platform.motion, loop.t), loop.accel.value))
+            pairs.append((_motion.acceleration(cfg.scenario.platform.motion, loop.t), loop.platform_acceleration()))
     res = loop.result(0.0)
     assert res.status == "touchdown" and res.touchdown.success, res.touchdown
     strong = [(a, e) for a, e in pairs if abs(a) > 1.5]
@@ -531,3 +531,32 @@ def test_the_nested_pad_keeps_the_target_in_view_through_stop_and_go_braking():
     lost = [sum(tr.to_mode == "recover" for tr in r.transitions) for r in (single, nested)]
     assert lost[0] >= 1 and single.touchdown is None
     assert lost[1] == 0 and nested.touchdown is not None and nested.touchdown.success
+
+
+def test_the_kinematic_acceleration_follows_stop_and_go_braking_closer_than_the_window_slope():
+    # Stop-and-go at 10 m/s on the nested pad, the default scenario with the geometric
+    # camera, seed 0, 12 s: the acceleration the controllers get (at the last accepted
+    # measurement) against the platform's true one then, every 50 ms of track and land.
+    # The window slope of the EKF's speed lags it (RMS 0.55-0.66 m/s^2 over seeds 0-3);
+    # the constant-acceleration filter on the tag positions lags less (0.76-0.84 of the
+    # window's RMS, measured); both land seed 0.
+    from alight.config import replace_path
+    from alight.scenes import motion as _motion
+
+    base = dataclasses.replace(load_scenario("default"), camera_mode="geometric", seed=0, max_time_s=12.0)
+    for key, value in (("scenario.platform.motion.profile", "stop-and-go"), ("scenario.platform.motion.speed", 10.0),
+                       ("scenario.tag.pad", "tagCustom48h12-2level")):
+        base = replace_path(base, key, value)
+    rms = {}
+    for method in ("window", "kinematic"):
+        cfg = replace_path(base, "acceleration.method", method)
+        loop, err = ClosedLoop(cfg), []
+        while loop.tick():
+            if loop.mission.mode in ("track", "land") and loop.step_index % 10 == 0 and loop.t_last_update is not None:
+                true = _motion.acceleration(cfg.scenario.platform.motion, loop.t_last_update)
+                err.append(loop.platform_acceleration() - true)
+        res = loop.result(0.0)
+        assert res.status == "touchdown" and res.touchdown.success, (method, res.status)
+        assert len(err) > 100
+        rms[method] = float(np.sqrt(np.mean(np.square(err))))
+    assert rms["kinematic"] < 0.9 * rms["window"], rms

@@ -1,0 +1,126 @@
+"""The platform's forward acceleration: the window slope of the EKF's speed against the
+kinematic (constant-acceleration) filter on the tag positions, on synthetic tracks.
+
+A platform drives stop-and-go (raised-cosine speed, 10 m/s peak, 8 s period: up to
+3.9 m/s^2 and 3.1 m/s^3) or straight at constant speed; tag positions are measured at
+20 Hz with white noise (``--sigma``, per axis) and go through the paper's 7-state EKF
+(200 Hz predict) and both acceleration estimators, fed exactly as the closed loop feeds
+them (once per accepted measurement). Printed per estimator, after a 2 s start:
+
+* ``a rmse``: RMS error of the acceleration at the measurement times [m/s^2];
+* ``hold 0.5 s``: RMS position error [m] of the closed loop's blind prediction 0.5 s
+  after a measurement (the EKF's position and speed, the acceleration held:
+  ``TargetState.accelerated``) against the truth: what a final descent that loses the
+  tag for its last 0.5 s aims at; ``speed`` the same for the speed [m/s];
+* ``nonzero``: on the constant-speed track, the fraction of measurements at which a
+  (phantom) acceleration was reported.
+The baselines in the same run: no acceleration (the constant-speed hold) and the truth's
+acceleration at the measurement time (an oracle).
+
+    .venv/bin/python bench/bench_acceleration.py [--sigma 0.03] [--seconds 60] [--jerk 1,3,10,30,100]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import numpy as np
+
+from alight.control.pid import TargetState
+from alight.estimation.acceleration import AccelerationConfig, AlongTrackAcceleration, KinematicAcceleration
+from alight.estimation.ekf import EKFConfig, TargetEKF
+from alight.scenes import motion as _motion
+
+
+def _track(profile: str, seconds: float):
+    cfg = _motion.MotionConfig(profile=profile, speed=10.0)
+    t = np.round(np.arange(0.0, seconds, 0.05), 9)
+    return cfg, t, _motion.trajectory(cfg, t)
+
+
+def _run(profile: str, seconds: float, sigma: float, estimators: dict, seed: int, hold: float = 0.5):
+    """Per estimator: a errors, hold position errors, hold speed errors, nonzero flags."""
+    cfg, t, states = _track(profile, seconds)
+    rng = np.random.default_rng(seed)
+    ekf = TargetEKF(EKFConfig())
+    later = {round(s.t, 9): s for s in states}
+    out = {k: ([], [], [], []) for k in estimators}
+    R = np.eye(3) * sigma ** 2
+    for k, (tk, s) in enumerate(zip(t, states)):
+        z = np.array([s.x, s.y, 0.5]) + rng.normal(0.0, sigma, 3)
+        for j in range(1, 11):   # 200 Hz prediction between the 20 Hz measurements
+            ekf.predict_to(tk - 0.05 + 0.005 * j) if k and ekf.initialised else None
+        res = ekf.update(float(tk), z, R)
+        est = ekf.estimate()
+        if not res.accepted or est is None:
+            continue
+        a_true = _motion.acceleration(cfg, float(tk))
+        for name, e in estimators.items():
+            a, v = e(float(tk), est, z, var=sigma ** 2, a_true=a_true)
+            if tk < 2.0:
+                continue
+            errs = out[name]
+            errs[0].append(a - a_true)
+            errs[3].append(a != 0.0)
+            fut = later.get(round(float(tk) + hold, 9))
+            if fut is not None:
+                tgt = TargetState.from_estimate(est, a)
+                if v is not None:
+                    tgt = TargetState(tgt.p_W, tgt.theta, v, tgt.omega, tgt.v_z, a)
+                pred = tgt.predict(hold, accelerate=True, hold_s=2.0)
+                errs[1].append(float(np.hypot(pred.p_W[0] - fut.x, pred.p_W[1] - fut.y)))
+                errs[2].append(float(pred.v - fut.v))
+    return out
+
+
+def _estimators(jerks):
+    def window():
+        w = AlongTrackAcceleration(AccelerationConfig())
+        return lambda t, est, z, var, a_true: (w.update(t, est.v), None)
+
+    def kinematic(q, sig, own_v):
+        k = KinematicAcceleration(AccelerationConfig(method="kinematic", jerk_psd=q, kinematic_significance=sig))
+        return lambda t, est, z, var, a_true: (k.add(t, z, est.theta, var), k.speed if own_v else None)
+
+    make = {"constant speed (a = 0)": lambda: (lambda *a, **kw: (0.0, None)),
+            "oracle (true a)": lambda: (lambda t, est, z, var, a_true: (a_true, None)),
+            "window (default)": window}
+    for q in jerks:
+        for sig in (3.0, 2.0, 0.0):
+            for own_v in (False, True):
+                make[f"kin q_j={q:g} k={sig:g}{' v' if own_v else ''}"] = (
+                    lambda q=q, sig=sig, own_v=own_v: kinematic(q, sig, own_v))
+    return make
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--sigma", type=float, default=0.03, help="[m] measurement noise per axis")
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--jerk", default="1,3,10,30,100", help="kinematic jerk intensities [m^2/s^5] to try")
+    args = ap.parse_args()
+    jerks = [float(x) for x in args.jerk.split(",")]
+    make = _estimators(jerks)
+    rows = {}
+    for profile in ("stop-and-go", "straight"):
+        agg = {k: ([], [], [], []) for k in make}
+        for seed in range(args.seeds):
+            out = _run(profile, args.seconds, args.sigma, {k: f() for k, f in make.items()}, seed)
+            for k in make:
+                for i in range(4):
+                    agg[k][i].extend(out[k][i])
+        rows[profile] = agg
+    rms = lambda x: math.sqrt(float(np.mean(np.square(x)))) if len(x) else float("nan")   # noqa: E731
+    print(f"measurements at 20 Hz, sigma {args.sigma} m, {args.seeds} x {args.seconds:g} s; stop-and-go 10 m/s, 8 s")
+    print(f"{'estimator':26s} {'a rmse':>7s} {'hold 0.5 s m':>12s} {'speed m/s':>9s} | straight: {'a rmse':>7s} "
+          f"{'hold m':>7s} {'nonzero':>7s}")
+    for k in make:
+        sg, st = rows["stop-and-go"][k], rows["straight"][k]
+        print(f"{k:26s} {rms(sg[0]):7.3f} {rms(sg[1]):12.3f} {rms(sg[2]):9.3f} |           {rms(st[0]):7.3f} "
+              f"{rms(st[1]):7.3f} {float(np.mean(st[3])):7.3f}")
+
+
+if __name__ == "__main__":
+    main()
