@@ -14,10 +14,12 @@ them (once per accepted measurement). Printed per estimator, after a 2 s start:
   tag for its last 0.5 s aims at; ``speed`` the same for the speed [m/s];
 * ``nonzero``: on the constant-speed track, the fraction of measurements at which a
   (phantom) acceleration was reported.
+``k``: the kinematic filter's ``kinematic_significance`` (2: an estimate within 2 posterior
+standard deviations of 0 reads 0; 0, the default: none).
 The baselines in the same run: no acceleration (the constant-speed hold) and the truth's
 acceleration at the measurement time (an oracle).
 
-    .venv/bin/python bench/bench_acceleration.py [--sigma 0.03] [--seconds 60] [--jerk 1,3,10,30,100]
+    .venv/bin/python bench/bench_acceleration.py [--sigma 0.03] [--seconds 60] [--jerk 1,3,10,30]
 """
 
 from __future__ import annotations
@@ -57,7 +59,7 @@ def _run(profile: str, seconds: float, sigma: float, estimators: dict, seed: int
             continue
         a_true = _motion.acceleration(cfg, float(tk))
         for name, e in estimators.items():
-            a, v = e(float(tk), est, z, var=sigma ** 2, a_true=a_true)
+            a, _ = e(float(tk), est, z, var=sigma ** 2, a_true=a_true)
             if tk < 2.0:
                 continue
             errs = out[name]
@@ -65,10 +67,7 @@ def _run(profile: str, seconds: float, sigma: float, estimators: dict, seed: int
             errs[3].append(a != 0.0)
             fut = later.get(round(float(tk) + hold, 9))
             if fut is not None:
-                tgt = TargetState.from_estimate(est, a)
-                if v is not None:
-                    tgt = TargetState(tgt.p_W, tgt.theta, v, tgt.omega, tgt.v_z, a)
-                pred = tgt.predict(hold, accelerate=True, hold_s=2.0)
+                pred = TargetState.from_estimate(est, a).predict(hold, accelerate=True, hold_s=2.0)
                 errs[1].append(float(np.hypot(pred.p_W[0] - fut.x, pred.p_W[1] - fut.y)))
                 errs[2].append(float(pred.v - fut.v))
     return out
@@ -79,18 +78,16 @@ def _estimators(jerks):
         w = AlongTrackAcceleration(AccelerationConfig())
         return lambda t, est, z, var, a_true: (w.update(t, est.v), None)
 
-    def kinematic(q, sig, own_v):
+    def kinematic(q, sig):
         k = KinematicAcceleration(AccelerationConfig(method="kinematic", jerk_psd=q, kinematic_significance=sig))
-        return lambda t, est, z, var, a_true: (k.add(t, z, est.theta, var), k.speed if own_v else None)
+        return lambda t, est, z, var, a_true: (k.add(t, z, est.theta, var), None)
 
     make = {"constant speed (a = 0)": lambda: (lambda *a, **kw: (0.0, None)),
             "oracle (true a)": lambda: (lambda t, est, z, var, a_true: (a_true, None)),
-            "window (default)": window}
+            "window (slope of the EKF speed)": window}
     for q in jerks:
-        for sig in (3.0, 2.0, 0.0):
-            for own_v in (False, True):
-                make[f"kin q_j={q:g} k={sig:g}{' v' if own_v else ''}"] = (
-                    lambda q=q, sig=sig, own_v=own_v: kinematic(q, sig, own_v))
+        for sig in (2.0, 0.0):
+            make[f"kinematic q_j={q:g}, k={sig:g}"] = (lambda q=q, sig=sig: kinematic(q, sig))
     return make
 
 
@@ -99,7 +96,7 @@ def main():
     ap.add_argument("--sigma", type=float, default=0.03, help="[m] measurement noise per axis")
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--jerk", default="1,3,10,30,100", help="kinematic jerk intensities [m^2/s^5] to try")
+    ap.add_argument("--jerk", default="1,3,10,30", help="kinematic jerk intensities [m^2/s^5] to try")
     args = ap.parse_args()
     jerks = [float(x) for x in args.jerk.split(",")]
     make = _estimators(jerks)

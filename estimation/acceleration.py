@@ -49,10 +49,11 @@ METHODS = ("window", "kinematic")
 class AccelerationConfig:
     enabled: bool = param(True, doc="estimate the platform's forward acceleration for the controllers' "
                                     "feed-forward (False: 0, the constant-speed model alone)")
-    method: str = param("window", choices=METHODS,
-                        doc="'window': the slope of the EKF's speed (AlongTrackAcceleration); 'kinematic': a "
-                            "constant-acceleration Kalman filter on the accepted tag positions along the track "
-                            "(KinematicAcceleration)")
+    method: str = param("kinematic", choices=METHODS,
+                        doc="'kinematic': a constant-acceleration Kalman filter on the accepted tag positions "
+                            "along the track (KinematicAcceleration; rendered stop-and-go at 10 m/s landed 23 and "
+                            "22 of 25 against the window's 10 and 19, bench/RESULTS.md); 'window': the slope of "
+                            "the EKF's speed (AlongTrackAcceleration, the default before)")
     jerk_psd: float = param(10.0, gt=0.0, le=1e6,
                             doc="[m^2/s^5] 'kinematic': intensity of the white jerk driving the acceleration "
                                 "(chosen: bench/bench_acceleration.py; a stop-and-go platform at 10 m/s jerks "

@@ -488,9 +488,11 @@ def test_the_spectral_camera_flies_in_the_closed_loop():
 
 def test_a_stop_and_go_platform_is_landed_on_with_its_acceleration_fed_forward():
     """Geometric loop, stop-and-go at 6 m/s (8 s period, up to 2.4 m/s^2): the flight
-    software's acceleration estimate (the slope of the EKF's speed) follows the platform's
-    while it tracks (within 1 m/s^2 wherever |a| > 1.5 m/s^2), and the quadrotor lands on
-    the deck. The same flight with the earlier model (q_v 0.1, no acceleration) loses the
+    software's acceleration estimate (the kinematic filter on the tag positions) follows
+    the platform's while it tracks: wherever |a| > 1.5 m/s^2 within 1.3 m/s^2, RMS 0.5,
+    mean 0.1 (measured 1.03, 0.37, -0.02; the window slope of the EKF's speed, the default
+    before, 0.63, 0.28, -0.16: less noise, more lag), and the quadrotor lands on the
+    deck. The same flight with the earlier model (q_v 0.1, no acceleration) loses the
     tag and never lands (0/20 seeds measured; bench/RESULTS.md)."""
     from alight.config import replace_path
     from alight.scenes import motion as _motion
@@ -507,7 +509,9 @@ def test_a_stop_and_go_platform_is_landed_on_with_its_acceleration_fed_forward()
     res = loop.result(0.0)
     assert res.status == "touchdown" and res.touchdown.success, res.touchdown
     strong = [(a, e) for a, e in pairs if abs(a) > 1.5]
-    assert len(strong) > 20 and max(abs(a - e) for a, e in strong) < 1.0, strong
+    err = np.array([e - a for a, e in strong])
+    assert len(strong) > 20 and np.abs(err).max() < 1.3 and np.sqrt(np.mean(err ** 2)) < 0.5, strong
+    assert abs(err.mean()) < 0.1, err.mean()
     old = replace_path(replace_path(cfg, "ekf.q_v", 0.1), "acceleration.enabled", False)
     res_old = ClosedLoop(old).run()
     assert not (res_old.status == "touchdown" and res_old.touchdown.success), res_old.status
@@ -515,22 +519,23 @@ def test_a_stop_and_go_platform_is_landed_on_with_its_acceleration_fed_forward()
 
 def test_the_nested_pad_keeps_the_target_in_view_through_stop_and_go_braking():
     # Stop-and-go at 10 m/s (0-10 m/s at up to 3.9 m/s^2), the default scenario with the
-    # geometric camera, seed 2. Braking, the quadrotor overshoots the tag by ~1 m at its 3 m
-    # tracking height and the frame's edge cuts the single 0.5 m tag: a landing aborted
-    # (tag unseen), the filter then drops the target in track (10.9 s), no touchdown in 20 s
-    # (in 30 s: dropped three times, never landed).
-    # The paper's nested pad (a 0.12 m tag inside the 0.6 m one) keeps the inner tag in view:
-    # never lost, lands on the second attempt.
+    # geometric camera, seed 3. Braking, the quadrotor overshoots the tag in the final
+    # descent and the frame's edge cuts the single 0.5 m tag: both landings it starts in
+    # 20 s are aborted (tag unseen for 0.5 s: go-around), no touchdown. The paper's nested
+    # pad (a 0.12 m tag inside the 0.6 m one) keeps the inner tag in view: it lands on the
+    # first attempt. (With the window-slope acceleration, the default before, seed 2 showed
+    # the same: the single tag lost in track and never landed.)
     from alight.config import replace_path
 
-    cfg = dataclasses.replace(load_scenario("default"), camera_mode="geometric", seed=2, max_time_s=20.0)
+    cfg = dataclasses.replace(load_scenario("default"), camera_mode="geometric", seed=3, max_time_s=20.0)
     for key, value in (("scenario.platform.motion.profile", "stop-and-go"), ("scenario.platform.motion.speed", 10.0)):
         cfg = replace_path(cfg, key, value)
     single = ClosedLoop(cfg).run()
     nested = ClosedLoop(replace_path(cfg, "scenario.tag.pad", "tagCustom48h12-2level")).run()
-    lost = [sum(tr.to_mode == "recover" for tr in r.transitions) for r in (single, nested)]
-    assert lost[0] >= 1 and single.touchdown is None
-    assert lost[1] == 0 and nested.touchdown is not None and nested.touchdown.success
+    aborts = [sum(tr.to_mode == "go-around" and "tag unseen" in tr.reason for tr in r.transitions)
+              for r in (single, nested)]
+    assert aborts[0] >= 2 and single.touchdown is None, single.transitions
+    assert aborts[1] == 0 and nested.touchdown is not None and nested.touchdown.success, nested.transitions
 
 
 def test_the_kinematic_acceleration_follows_stop_and_go_braking_closer_than_the_window_slope():
