@@ -728,8 +728,9 @@ class ClosedLoop:
 
     def _target_from(self, t: float, est) -> TargetState | None:
         """The controllers' target from the EKF's estimate ``est`` (None: none): with the
-        forward acceleration (:mod:`alight.estimation.acceleration`, fed the filter's speed
-        once per accepted measurement, stamped with its capture time) held over the time
+        forward acceleration (:mod:`alight.estimation.acceleration`: the kinematic filter,
+        fed in :meth:`estimate`, or the window slope, fed the filter's speed once per
+        accepted measurement, stamped with its capture time) held over the time
         since that measurement (at most ``acceleration.hold_max_s``), which the filter
         predicts at constant speed."""
         if est is None:
@@ -738,8 +739,8 @@ class ClosedLoop:
                 self.kin.reset()
             return None
         tu = self.t_last_update
-        if tu is not None and tu != self.t_accel_fed:   # a measurement corrected the filter: its speed
-            self.accel.update(tu, est.v)
+        if self.kin is None and tu is not None and tu != self.t_accel_fed:   # a measurement corrected
+            self.accel.update(tu, est.v)                                       # the filter: its speed
             self.t_accel_fed = tu
         target = TargetState.from_estimate(est, self.platform_acceleration())
         if tu is not None:
