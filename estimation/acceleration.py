@@ -1,4 +1,4 @@
-"""The platform's forward acceleration, from the target EKF's speed estimate.
+"""The platform's forward acceleration, from the target EKF's speed or from the measured tag positions.
 
 The EKF (:mod:`alight.estimation.ekf`) is the paper's two-wheel model: constant speed
 between white-noise kicks, so it carries no acceleration, and a platform that brakes or
@@ -12,8 +12,7 @@ successive speeds are correlated (each update moves it part of the way), so the
 independent-sample standard error of the slope is too small; with ``correlated`` it is
 widened by the residuals' lag-1 autocorrelation (an effective sample size). Measured on
 AR(1) speeds (r = 0.8): phantom slopes on a constant speed 0.55-0.72 times as often as
-without; 10 samples estimate r with a downward bias, so not all of them go (the
-acceleration in the filter's state, below, is the full answer).
+without; 10 samples estimate r with a downward bias, so not all of them go.
 
 The slope's cost is lag: it estimates the acceleration at the window's middle
 (``window_s / 2`` late), on top of the speed's own lag. :class:`KinematicAcceleration`
@@ -21,14 +20,14 @@ The slope's cost is lag: it estimates the acceleration at the window's middle
 positions the EKF accepted, along its heading: the along-track part of a filter with the
 acceleration in its state, run beside the paper's 7 states (whose kernels,
 :mod:`alight.estimation.kernels`, are written out for them) instead of inside them. Its
-lag is set by the jerk intensity; no significance test (``kinematic_significance = 0``) is what
-lets it see a braking onset at all (its posterior std, which grows with the jerk
+lag is set by the jerk intensity; no significance test (``kinematic_significance = 0``)
+is what lets it see a braking onset at all (its posterior std, which grows with the jerk
 intensity, is no noise floor). Measured on rendered stop-and-go landings at 10 m/s
 (bench/RESULTS.md): at the last measurement before a blind final descent the window
-slope was 0.8-1.4 m/s^2 short of the braking, the kinematic filter 0.4-0.75 (``jerk_psd``
-10); the true acceleration there (an oracle, for the diagnosis only) lands every one of
-those flights. Flight software only: both read the EKF's output and its accepted
-measurements, never the truth.
+slope was off the platform's acceleration by a median 1.09 m/s^2 (0.17-1.37), the
+kinematic filter by 0.61 (0.44-0.75, ``jerk_psd`` 10); the true acceleration there (an
+oracle, for the diagnosis only) lands every one of those flights. Flight software only:
+both read the EKF's output and its accepted measurements, never the truth.
 """
 
 from __future__ import annotations
@@ -159,7 +158,8 @@ class KinematicAcceleration:
     The paper's 7-state EKF has no acceleration, so its speed lags a braking platform and
     the window slope of that speed (:class:`AlongTrackAcceleration`) lags twice: at the
     moment a stop-and-go landing goes blind (the quadrotor's own shadow on the tag, the
-    last 0.6 m) it read 0 where the platform braked at 1.1-1.2 m/s^2 (bench/RESULTS.md).
+    last 0.5-0.6 s) it read 0 in 8 of 10 flights, the platform braking at up to 1.4 m/s^2
+    there (bench/RESULTS.md).
     This filter is the along-track part of the model with the acceleration in the state,
     run beside the 7-state filter on the same measurements, not a replacement of it.
 
@@ -168,8 +168,9 @@ class KinematicAcceleration:
     then and the measurement's variance ``var`` [m^2] along it. The track coordinate ``s``
     is summed from successive measurements' displacements along the heading, so a turning
     platform is followed along its arc. Returns ``value``: the filtered acceleration
-    [m/s^2], read as 0 unless it stands ``kinematic_significance`` of its posterior standard
-    deviations clear of 0 (by default always kept), clamped to ``max_abs_mps2``. ``reset()`` when the estimate is lost."""
+    [m/s^2], read as 0 unless it stands ``kinematic_significance`` of its posterior
+    standard deviations clear of 0 (by default always kept), clamped to ``max_abs_mps2``.
+    ``speed``: the filter's forward speed then. ``reset()`` when the estimate is lost."""
 
     def __init__(self, cfg: AccelerationConfig = AccelerationConfig()):
         self.cfg = cfg
