@@ -17,7 +17,9 @@ them (once per accepted measurement). Printed per estimator, after a 2 s start:
 ``k``: the kinematic filter's ``kinematic_significance`` (2: an estimate within 2 posterior
 standard deviations of 0 reads 0; 0, the default: none).
 The baselines in the same run: no acceleration (the constant-speed hold) and the truth's
-acceleration at the measurement time (an oracle).
+acceleration at the measurement time (an oracle). Last, a braking ONSET: 10 m/s, then a
+jerk of -3 m/s^3 from t = 5 s; the kinematic filter's mean estimate 0.4, 0.8, 1.0 and 2.0 s
+into it (true -1.2, -2.4, -3.0, -6.0 m/s^2) over 20 seeds, per jerk intensity.
 
     .venv/bin/python bench/bench_acceleration.py [--sigma 0.03] [--seconds 60] [--jerk 1,3,10,30]
 """
@@ -51,8 +53,9 @@ def _run(profile: str, seconds: float, sigma: float, estimators: dict, seed: int
     R = np.eye(3) * sigma ** 2
     for k, (tk, s) in enumerate(zip(t, states)):
         z = np.array([s.x, s.y, 0.5]) + rng.normal(0.0, sigma, 3)
-        for j in range(1, 11):   # 200 Hz prediction between the 20 Hz measurements
-            ekf.predict_to(tk - 0.05 + 0.005 * j) if k and ekf.initialised else None
+        if k and ekf.initialised:
+            for j in range(1, 11):   # 200 Hz prediction between the 20 Hz measurements
+                ekf.predict_to(tk - 0.05 + 0.005 * j)
         res = ekf.update(float(tk), z, R)
         est = ekf.estimate()
         if not res.accepted or est is None:
@@ -91,6 +94,24 @@ def _estimators(jerks):
     return make
 
 
+def _onset(jerks, sigma: float, seeds: int = 20) -> None:
+    print(f"braking onset (jerk -3 m/s^3 from 10 m/s), sigma {sigma} m, {seeds} seeds: mean estimate [m/s^2]")
+    print(f"{'jerk_psd':>8s} {'+0.4 s (-1.2)':>14s} {'+0.8 s (-2.4)':>14s} {'+1.0 s (-3.0)':>14s} {'+2.0 s (-6.0)':>14s}")
+    for q in jerks:
+        got = []
+        for seed in range(seeds):
+            rng = np.random.default_rng(seed)
+            k = KinematicAcceleration(AccelerationConfig(method="kinematic", jerk_psd=q, max_abs_mps2=50.0))
+            at = {}
+            for i in range(141):
+                t = 0.05 * i
+                s = 10.0 * t - 0.5 * max(0.0, t - 5.0) ** 3
+                at[i] = k.add(t, np.array([s, 0.0, 0.5]) + rng.normal(0.0, sigma, 3), 0.0, sigma ** 2)
+            got.append([at[108], at[116], at[120], at[140]])
+        m = np.mean(got, axis=0)
+        print(f"{q:8g} {m[0]:14.2f} {m[1]:14.2f} {m[2]:14.2f} {m[3]:14.2f}")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--sigma", type=float, default=0.03, help="[m] measurement noise per axis")
@@ -117,6 +138,7 @@ def main():
         sg, st = rows["stop-and-go"][k], rows["straight"][k]
         print(f"{k:26s} {rms(sg[0]):7.3f} {rms(sg[1]):12.3f} {rms(sg[2]):9.3f} |           {rms(st[0]):7.3f} "
               f"{rms(st[1]):7.3f} {float(np.mean(st[3])):7.3f}")
+    _onset(jerks, args.sigma)
 
 
 if __name__ == "__main__":
