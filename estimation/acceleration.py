@@ -214,6 +214,8 @@ class KinematicAcceleration:
         """The constant-acceleration step with the white-jerk noise's exact discretisation."""
         F = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
         d2, d3 = dt * dt, dt ** 3
+        # filterpy's Q_continuous_white_noise(3, dt, jerk_psd), written out: filterpy is
+        # imported only by ekf.py's adapter (its import costs ~1 s at start-up)
         Q = self.cfg.jerk_psd * np.array([[d3 * d2 / 20.0, d2 * d2 / 8.0, d3 / 6.0],
                                           [d2 * d2 / 8.0, d3 / 3.0, d2 / 2.0],
                                           [d3 / 6.0, d2 / 2.0, dt]])

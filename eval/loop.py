@@ -468,9 +468,11 @@ class ClosedLoop:
         # filter carries it as frame motion (estimation.measurement module doc).
         qh, qz = self.own_noise.frame_q()
         self.ekf = TargetEKF(dataclasses.replace(cfg.ekf, q_frame=(cfg.ekf.q_frame[0] + qh, cfg.ekf.q_frame[1] + qz)))
-        self.accel = AlongTrackAcceleration(cfg.acceleration)   # the platform's, from the EKF's speed
-        # or from the accepted tag positions (acceleration.method = "kinematic")
-        self.kin = KinematicAcceleration(cfg.acceleration) if cfg.acceleration.method == "kinematic" else None
+        # The platform's acceleration: from the accepted tag positions (fed in estimate) or
+        # from the EKF's speed (fed in _target_from), as acceleration.method says
+        self.kinematic = cfg.acceleration.method == "kinematic"
+        self.accel = (KinematicAcceleration(cfg.acceleration) if self.kinematic
+                      else AlongTrackAcceleration(cfg.acceleration))
         self.t_last_update: float | None = None   # capture time of the last measurement the EKF accepted
         self.t_accel_fed: float | None = None     # the last of those the acceleration estimate was fed
         self.poses = PoseHistory()
@@ -642,7 +644,7 @@ class ClosedLoop:
                 self.det_since_ctrl = True
                 if res.accepted:
                     self.t_last_update = max(m.t_capture, self.t_last_update or -math.inf)
-                    if self.kin is not None:
+                    if self.kinematic:
                         self._feed_kinematic(m)
                 self.n_gated += res.status == "gated"
                 self.n_too_old += res.status == "too_old"
@@ -654,7 +656,7 @@ class ClosedLoop:
 
     def platform_acceleration(self) -> float:
         """The platform's forward acceleration [m/s^2] at the last accepted measurement."""
-        return self.accel.value if self.kin is None else self.kin.value
+        return self.accel.value
 
     def _feed_kinematic(self, m: Measurement) -> None:
         """An accepted measurement to the kinematic acceleration filter, along the EKF's
@@ -664,7 +666,7 @@ class ClosedLoop:
             return
         e = np.array([math.cos(est.theta), math.sin(est.theta), 0.0])
         var = (float(e @ m.R_W @ e) if m.R_W is not None else self.cfg.ekf.meas_sigma_m[0] ** 2)
-        self.kin.add(m.t_capture, m.z_W, est.theta, var)
+        self.accel.add(m.t_capture, m.z_W, est.theta, var)
 
     def _log_frame(self, f: InFlight, m: Measurement | None, res, arrived: bool = True) -> None:
         z = None if m is None else tuple(float(v) for v in m.z_W)
@@ -735,12 +737,10 @@ class ClosedLoop:
         predicts at constant speed."""
         if est is None:
             self.accel.reset()
-            if self.kin is not None:
-                self.kin.reset()
             return None
         tu = self.t_last_update
-        if self.kin is None and tu is not None and tu != self.t_accel_fed:   # a measurement corrected
-            self.accel.update(tu, est.v)                                       # the filter: its speed
+        if not self.kinematic and tu is not None and tu != self.t_accel_fed:   # a measurement
+            self.accel.update(tu, est.v)                                         # corrected the filter
             self.t_accel_fed = tu
         target = TargetState.from_estimate(est, self.platform_acceleration())
         if tu is not None:

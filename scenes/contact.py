@@ -163,11 +163,10 @@ def _over_deck(off: np.ndarray, deck) -> np.ndarray:
     return (np.abs(off[:, 0]) <= 0.5 * deck.deck_size[0]) & (np.abs(off[:, 1]) <= 0.5 * deck.deck_size[1])
 
 
-def _deck_velocity(p_W: np.ndarray, ps: PlatformState) -> np.ndarray:
-    """Velocity (n, 3) [m/s] of the deck points under p_W (n, 3): v e_theta + omega x r."""
-    c, s = math.cos(ps.theta), math.sin(ps.theta)
-    rx, ry = p_W[:, 0] - ps.x, p_W[:, 1] - ps.y
-    return np.column_stack([ps.v * c - ps.omega * ry, ps.v * s + ps.omega * rx, np.zeros(len(p_W))])
+def _deck_velocity(ps: PlatformState, rx: float, ry: float, c: float, s: float) -> tuple[float, float]:
+    """Horizontal velocity [m/s] in W of the deck point at ``(rx, ry)`` [m] from P's origin
+    (``c``, ``s``: cos and sin of the heading): v e_theta + omega x r (level: no vertical)."""
+    return ps.v * c - ps.omega * ry, ps.v * s + ps.omega * rx
 
 
 def _feet_over(p_W, R_WB, feet: np.ndarray, ps: PlatformState, deck):
@@ -194,7 +193,8 @@ def _first_report(q, ps: PlatformState, deck, cfg: TouchdownConfig) -> Touchdown
     low = int(np.argmin(f[:, 2] - surf))
     on_deck = bool(over[low])   # (by the outline: a deck at ground level is still the deck)
     off = _deck_local(p[None], ps)[0]
-    v_rel = np.asarray(q.v_W, dtype=float) - _deck_velocity(p[None], ps)[0]
+    deck_v = _deck_velocity(ps, p[0] - ps.x, p[1] - ps.y, math.cos(ps.theta), math.sin(ps.theta))
+    v_rel = np.asarray(q.v_W, dtype=float) - np.array([deck_v[0], deck_v[1], 0.0])
     descent, horiz = float(-v_rel[2]), float(math.hypot(v_rel[0], v_rel[1]))
     mode, why = None, ()
     if not on_deck:
@@ -272,8 +272,9 @@ def _contact_forces(b: _Body, ps: PlatformState, deck, cfg: TouchdownConfig, fee
         pen = (deck.deck_height if on else 0.0) - fz
         # the foot's velocity v + w x r; its slip against the deck point (v e_theta + omega x r)
         n = max(0.0, k * pen - d * (v[2] + wx * ry - wy * rx)) if pen > 0.0 else 0.0
-        ux = v[0] + wy * rz - wz * ry - (ps.v * c - ps.omega * dy)
-        uy = v[1] + wz * rx - wx * rz - (ps.v * s + ps.omega * dx)
+        dvx, dvy = _deck_velocity(ps, dx, dy, c, s)
+        ux = v[0] + wy * rz - wz * ry - dvx
+        uy = v[1] + wz * rx - wx * rz - dvy
         f = -mu * n / math.sqrt(ux * ux + uy * uy + eps2)
         gx, gy = f * ux, f * uy
         Fx, Fy, Fz = Fx + gx, Fy + gy, Fz + n
@@ -381,7 +382,7 @@ def settle(q, ps: PlatformState, motion: _motion.MotionConfig, deck, plant, cfg:
         rest = rest + h if _at_rest(b, ps, n, cfg) else 0.0
         if rest >= cfg.settle_hold_s:
             break
-    return _outcome(first, b, ps, deck, cfg, feet, mode, rest, peak, q.t + k * h)
+    return _outcome(first, b, ps, deck, cfg, mode, rest, peak, q.t + k * h)
 
 
 def _at_rest(b: _Body, ps: PlatformState, normals, cfg: TouchdownConfig) -> bool:
@@ -389,13 +390,13 @@ def _at_rest(b: _Body, ps: PlatformState, normals, cfg: TouchdownConfig) -> bool
     pitch rates small."""
     if not all(x > 0.0 for x in normals):
         return False
-    vx = b.v[0] - (ps.v * math.cos(ps.theta) - ps.omega * (b.p[1] - ps.y))
-    vy = b.v[1] - (ps.v * math.sin(ps.theta) + ps.omega * (b.p[0] - ps.x))
+    dvx, dvy = _deck_velocity(ps, b.p[0] - ps.x, b.p[1] - ps.y, math.cos(ps.theta), math.sin(ps.theta))
+    vx, vy = b.v[0] - dvx, b.v[1] - dvy
     return (math.sqrt(vx * vx + vy * vy + b.v[2] * b.v[2]) < cfg.settle_speed
             and math.hypot(b.w[0], b.w[1]) < math.radians(cfg.settle_rate_deg))
 
 
-def _outcome(first: Touchdown, b: _Body, ps: PlatformState, deck, cfg: TouchdownConfig, feet,
+def _outcome(first: Touchdown, b: _Body, ps: PlatformState, deck, cfg: TouchdownConfig,
              mode: str | None, rest: float, peak: float, t_end: float) -> Touchdown:
     p, R = np.array(b.p), np.array(b.R)
     off = _deck_local(p[None], ps)[0]
@@ -403,7 +404,7 @@ def _outcome(first: Touchdown, b: _Body, ps: PlatformState, deck, cfg: Touchdown
     settle_time = None
     if mode is None and rest >= cfg.settle_hold_s:
         settle_time = t_end - first.t - cfg.settle_hold_s
-        inside = _feet_over(p, R, np.array(feet), ps, deck)[1]
+        inside = _feet_over(p, R, feet_B(cfg), ps, deck)[1]
         if not np.all(inside):
             mode = "off the edge"
     elif mode is None:
