@@ -74,6 +74,20 @@ def _corners(gray: np.ndarray):
     return None if not d else d[0].corners_px
 
 
+def _radial(c: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """(4,) [px] each corner's offset from the truth along the truth's outward diagonal."""
+    out = truth - truth.mean(axis=0)
+    return np.sum((c - truth) * out / np.linalg.norm(out, axis=1)[:, None], axis=1)
+
+
+def _edge_fit(gray: np.ndarray, approx, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(per-corner error [px], radial offset [px]) of the edge-fit corners, or None."""
+    from alight.eval.corners import edge_fit_corners
+
+    c = edge_fit_corners(gray, approx) if approx is not None else None
+    return None if c is None else (np.linalg.norm(c - truth, axis=1), _radial(c, truth))
+
+
 def _recall(imgs, truths) -> tuple[int, int, int]:
     """(frames detected, frames with the tag visible, false detections) with AprilTag 3."""
     from alight.detector.backends.apriltag3 import AprilTag3Backend
@@ -93,11 +107,15 @@ def run_case(res, spp: int, denoise: str, ref: dict, n_frames: int, quality: str
     lit = [k for k in range(min(10, n_frames))]
     shade = [k for k in range(10, n_frames)]
     imgs, ms, truths = _renders(sc, cam, times, spp, denoise, lit + shade, quality)
-    err, err_ref, off = [], [], []
+    err, err_ref, off, fit, radial = [], [], [], [], []
     for g, tr, c_ref in zip(imgs[:len(lit)], truths[:len(lit)], ref["corners"]):
         c = _corners(g)
         if c is None:
             continue
+        ef = _edge_fit(g, c, tr.corners())
+        if ef is not None:
+            fit.extend(ef[0])
+            radial.extend(ef[1])
         err.extend(np.linalg.norm(c - tr.corners(), axis=1))
         if c_ref is not None:
             err_ref.extend(np.linalg.norm(c - c_ref, axis=1))
@@ -109,6 +127,8 @@ def run_case(res, spp: int, denoise: str, ref: dict, n_frames: int, quality: str
             "corner_vs_ref_median_px": float(np.median(err_ref)) if err_ref else float("nan"),
             "corners_found": len(err) // 4, "lit": len(lit),
             "offset_vs_ref_px": float(np.linalg.norm(np.mean(off, axis=0))) if off else float("nan"),
+            "fit_median_px": float(np.median(fit)) if fit else float("nan"),
+            "fit_radial_px": float(np.mean(radial)) if radial else float("nan"),
             "shadow_recall": f"{hit}/{vis}", "false": false, "ref_recall": ref["recall"]}
 
 
@@ -119,8 +139,11 @@ def reference(res, n_frames: int, spp: int = 256) -> dict:
     hit, vis, false = _recall(imgs[len(lit):], truths[len(lit):])
     cs = [_corners(g) for g in imgs[:len(lit)]]
     err = [np.linalg.norm(c - tr.corners(), axis=1) for c, tr in zip(cs, truths) if c is not None]
+    fits = [f for f in (_edge_fit(g, c, tr.corners()) for g, c, tr in zip(imgs, cs, truths)) if f is not None]
     return {"corners": cs, "recall": f"{hit}/{vis} ({false} false)",
-            "corner_median_px": float(np.median(np.concatenate(err))) if err else float("nan")}
+            "corner_median_px": float(np.median(np.concatenate(err))) if err else float("nan"),
+            "fit_median_px": float(np.median(np.concatenate([f[0] for f in fits]))) if fits else float("nan"),
+            "fit_radial_px": float(np.mean(np.concatenate([f[1] for f in fits]))) if fits else float("nan")}
 
 
 def main() -> None:
@@ -138,12 +161,13 @@ def main() -> None:
         resolutions, spps = [(320, 240)], (1, 4, 16)
     print(f"# {platform.processor() or platform.machine()}, {time.strftime('%Y-%m-%d')}")
     print("| res | spp | denoise | ms/frame | x none | corner vs truth, median [px] | corner vs 256 spp, median [px] | "
-          "corners found | edge offset vs 256 spp [px] | shadow recall (gray) | false |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "corners found | edge offset vs 256 spp [px] | edge-fit vs truth, median [px] | "
+          "edge-fit radial bias [px] | shadow recall (gray) | false |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for res in resolutions:
         ref = reference(res, a.frames)
         print(f"| {res[0]}x{res[1]} | 256 | none (reference) | - | - | {ref['corner_median_px']:.3f} | 0 | - | 0 | "
-              f"{ref['recall']} | - |")
+              f"{ref['fit_median_px']:.3f} | {ref['fit_radial_px']:+.3f} | {ref['recall']} | - |", flush=True)
         for spp in spps:
             base = None
             for dn, q in (("none", "high"), ("oidn", "high"), ("oidn", "fast")):
@@ -152,6 +176,7 @@ def main() -> None:
                 print(f"| {r['res']} | {spp} | {r['denoise']} | {r['ms']:.0f} | {r['ms'] / base:.2f} | "
                       f"{r['corner_median_px']:.3f} | {r['corner_vs_ref_median_px']:.3f} | "
                       f"{r['corners_found']}/{r['lit']} | {r['offset_vs_ref_px']:.3f} | "
+                      f"{r['fit_median_px']:.3f} | {r['fit_radial_px']:+.3f} | "
                       f"{r['shadow_recall']} | {r['false']} |", flush=True)
 
 

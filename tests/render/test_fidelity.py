@@ -34,6 +34,11 @@ def _tag_box(r, st):
     return slice(max(y0, 0), y1 + 1), slice(max(x0, 0), x1 + 1)
 
 
+def _gray8(img, r):
+    png = IdealSensor().deliver(img, r.metering_exposure())
+    return np.round(png.astype(float) @ [0.299, 0.587, 0.114]).astype(np.uint8)
+
+
 def test_denoised_tag_region_is_within_tolerance_of_a_256_spp_reference(renders):
     """On the tag's region the 2-spp OIDN render is within 15% RMS of the 256-spp reference
     (relative to its mean; measured 12.7%, the raw 2-spp render 22.7%, 4 spp 15.9%: most of
@@ -53,12 +58,28 @@ def test_denoised_tag_is_detected_where_the_geometry_puts_it(renders):
     """AprilTag 3 finds the denoised tag's corners within 0.5 px of the projected corners:
     the denoiser does not move the tag's edges."""
     st, r, _, _, dn = renders
-    png = IdealSensor().deliver(dn, r.metering_exposure())
-    gray = np.round(png.astype(float) @ [0.299, 0.587, 0.114]).astype(np.uint8)
-    dets = AprilTag3Backend(families=("tag36h11",)).detect(gray)
+    dets = AprilTag3Backend(families=("tag36h11",)).detect(_gray8(dn, r))
     assert [d.tag_id for d in dets] == [0]
     err = np.linalg.norm(dets[0].corners_px - tag_truths(r, st)[0].corners(), axis=1)
     assert err.max() < 0.5, err
+
+
+def test_edge_fit_corners_of_the_256_spp_render_are_the_projected_corners(renders):
+    """The render's ground truth checked by a measurement with no corner model of its own
+    (line fits to the square's sides, eval/corners.py): on the 256-spp render of a 37-px tag,
+    turned 15 deg, every corner within 0.05 px of the projected one (measured 0.009-0.017;
+    aruco's CORNER_REFINE_SUBPIX on the same image: 0.6-1.4 px); the 2-spp renders, raw and
+    denoised, within 0.35 px (measured <= 0.24)."""
+    from alight.detector.backends.aruco import ArucoBackend
+    from alight.eval.corners import edge_fit_corners
+
+    st, r, ref, raw, dn = renders
+    truth = tag_truths(r, st)[0].corners()
+    for img, tol in ((ref, 0.05), (raw, 0.35), (dn, 0.35)):
+        g = _gray8(img, r)
+        approx = [d for d in ArucoBackend(corner_refinement="subpix").detect(g) if d.tag_id == 0][0].corners_px
+        err = np.linalg.norm(edge_fit_corners(g, approx) - truth, axis=1)
+        assert err.max() < tol, (tol, err)
 
 
 def test_denoise_setting_is_validated_by_name():
