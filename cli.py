@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import os
 import sys
 import traceback
@@ -236,6 +237,20 @@ def cmd_estimate(args) -> int:
     return 0
 
 
+def cmd_calibrate(args) -> int:
+    from .eval.calibrate import run_calibrate, summary_text
+    from .eval.estimate import ScoresNotFoundError
+
+    try:
+        res = run_calibrate(args.path, args.variant, args.out, tuple(args.range))
+    except ScoresNotFoundError as e:
+        raise ConfigError("", str(e)) from e
+    print(summary_text(res))
+    print(f"wrote {args.out}/calibration.json, noise.toml ([noise] for `alight estimate --config`; the same keys "
+          "go under [measurement_noise] in a landing scenario)")
+    return 0
+
+
 def _config_or_default(cls, path):
     from . import config as _config
 
@@ -452,17 +467,35 @@ def _add_detect(sub) -> None:
     de.set_defaults(func=cmd_detect)
 
 
+def _add_scored_variant(p: argparse.ArgumentParser, variant_help: str) -> None:
+    """The scored dataset and the variant of it that a verb reads."""
+    p.add_argument("path", help="scores folder (from `alight score`) or dataset folder (uses DATASET/scores)")
+    p.add_argument("--variant", required=True, help=variant_help)
+
+
 def _add_estimate(sub) -> None:
     es = sub.add_parser("estimate", help="run the measurement chain and EKF over a scored dataset",
                         description="Turn a scored variant's detections into target estimates (camera -> gimbal -> "
                                     "body-planar -> world, then the two-wheel EKF at 200 Hz) and score them against the "
                                     "platform's true state: `alight estimate scores/sweep --variant invariant+window "
                                     "--out est/sweep`.")
-    es.add_argument("path", help="scores folder (from `alight score`) or dataset folder (uses DATASET/scores)")
-    es.add_argument("--variant", required=True, help="the scored detector variant to use")
+    _add_scored_variant(es, "the scored detector variant to use")
     _add_out_and_quiet(es, "output folder", required=True)
     es.add_argument("--config", help="EstimateConfig TOML (EKF noise, measurement model, latency)")
     es.set_defaults(func=cmd_estimate)
+
+
+def _add_calibrate(sub) -> None:
+    ca = sub.add_parser("calibrate", help="fit the measurement noise model to a scored dataset",
+                        description="Fit the filter's measurement model (white corner noise sigma_px / "
+                                    "sigma_common_px by maximum likelihood, the detector's systematic range and image "
+                                    "offsets per sequence) to a scored variant's detections against the dataset's "
+                                    "truth: `alight calibrate scores/sweep --variant invariant+window --out cal/sweep`.")
+    _add_scored_variant(ca, "the scored detector variant to calibrate")
+    ca.add_argument("--out", required=True, help="output folder (calibration.json, noise.toml)")
+    ca.add_argument("--range", nargs=2, type=float, default=[0.0, math.inf], metavar=("MIN", "MAX"),
+                    help="[m] use only detections of tags this far from the camera (default: all)")
+    ca.set_defaults(func=cmd_calibrate)
 
 
 def _preset_names(prefix: str) -> list[str]:
@@ -532,8 +565,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="alight", description="Vision-based quadrotor landing on a moving platform: "
                                 "physically based datasets, detector scoring, closed-loop landing.")
     sub = p.add_subparsers(dest="verb", required=True)
-    for add in (_add_dataset, _add_render, _add_score, _add_detect, _add_estimate, _add_land, _add_campaign,
-                _add_report, _add_doctor):
+    for add in (_add_dataset, _add_render, _add_score, _add_detect, _add_estimate, _add_calibrate, _add_land,
+                _add_campaign, _add_report, _add_doctor):
         add(sub)
     return p
 

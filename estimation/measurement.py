@@ -113,7 +113,7 @@ class MeasurementNoiseConfig:
     sigma_px: float = param(0.125, gt=0.0, le=20.0,
                             doc="[px] 'pnp': the corners' INDEPENDENT noise per axis; 'range': the corner noise "
                                 "that moves the tag's centre (lateral std sigma_px rho / 2f). At full "
-                                "resolution. 'pnp' calibration: maximum likelihood of (sigma_px, "
+                                "resolution. 'pnp' calibration (`alight calibrate`, eval/calibrate.py): maximum likelihood of (sigma_px, "
                                 "sigma_common_px) over the position errors, less each sequence's mean (the "
                                 "bias_* terms), of 150 detections at 2.4-3.9 m (shadow-sweep through the "
                                 "default physical camera, invariant+window, poses refined by LM): 0.125 / "

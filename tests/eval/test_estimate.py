@@ -3,7 +3,8 @@ on a tiny dataset.
 
 One rendered dataset (2 sequences x 10 frames at 160x120, 2 spp: a stabilised and a
 body-fixed camera tilted 5 deg forward, the quadrotor gliding 2.2 -> 2.0 m above a pad
-moving straight at 1 m/s), scored once with the ``gray`` variant (module fixtures).
+moving straight at 1 m/s), scored once with the ``gray`` variant (the ``scored`` fixture,
+tests/eval/conftest.py).
 """
 
 import csv
@@ -20,35 +21,6 @@ from alight.estimation.ekf import EKFConfig
 from alight.estimation.measurement import frame_chain
 from alight.eval.estimate import EstimateConfig, ScoresNotFoundError, resolve_inputs, run_estimate
 from alight.scenes.quadrotor import T_WC_from_body
-
-TINY_EST = {
-    "name": "tiny-estimate",
-    "seed": 11,
-    "rate_hz": 10.0,
-    "scenario": {
-        "duration": 1.0,
-        "sun": {"model": "directional"},
-        "approach": {"kind": "glide", "start_offset": [-0.3, 0.0, 2.2], "end_offset": [0.0, 0.0, 2.0]},
-        "platform": {"motion": {"profile": "straight", "speed": 1.0}},
-        "camera_mount": {"pitch_deg": 5.0},
-    },
-    "camera": {"width_px": 160, "height_px": 120, "fov_deg": 70.0},
-    "render": {"spp": 2},
-    "sweep": [{"key": "scenario.camera_mount.mount", "values": ["gimbal", "body"]}],
-}
-
-
-@pytest.fixture(scope="module")
-def scored(tmp_path_factory):
-    """(dataset folder, its scores folder) for TINY_EST scored with 'gray'."""
-    from alight.eval.score import score
-    from alight.render.dataset import DatasetConfig, generate
-
-    ds = tmp_path_factory.mktemp("est") / "ds"
-    generate(from_dict(DatasetConfig, TINY_EST), ds, workers=1, progress=False)
-    score(ds, ["gray"], ds / "scores", progress=False)
-    return ds, ds / "scores"
-
 
 @pytest.fixture(scope="module")
 def result(scored, tmp_path_factory):
