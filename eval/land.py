@@ -172,6 +172,7 @@ def landing_metrics(cfg: LandConfig, res: LoopResult, camera_label: str) -> dict
         "plan_solvers": sorted({p.solver for p in res.plans}),
         "plan_solve_ms_median": _median_ms([p.solve_time_s for p in res.plans]),
         **_navigation_metrics(cfg, res.rows), **_consistency_metrics(res), **_fault_metrics(cfg, res),
+        **_link_metrics(cfg, res),
         "transitions": [{"t": tr.t, "from": tr.from_mode, "to": tr.to_mode, "reason": tr.reason} for tr in res.transitions],
         "events": [e.to_json() for e in res.events],
     }
@@ -198,6 +199,19 @@ def _navigation_metrics(cfg: LandConfig, rows) -> dict:
             "own_position_rmse_m": _rmse(own_p), "own_velocity_rmse_mps": _rmse(own_v),
             "own_attitude_rmse_deg": [float(v) for v in np.sqrt(np.mean(att ** 2, axis=0))] if len(att) else None,
             "relative_position_rmse_m": _rmse(rel)}
+
+
+def _link_metrics(cfg: LandConfig, res: LoopResult) -> dict:
+    """The cooperative platform's link (``[platform_link]``): whether the flight software had
+    one (a cooperative platform: an assumption, so said) and its reports sent and lost."""
+    c = cfg.platform_link
+    if not c.enabled:
+        return {"platform_link": "none (the platform reports nothing)"}
+    return {"platform_link": f"cooperative: acceleration reports at {c.rate_hz:g} Hz, {1e3 * c.latency_s:.0f} ms "
+                             f"latency, {c.accel_sigma_mps2:g} m/s^2 noise + {c.accel_bias_sigma_mps2:g} m/s^2 bias, "
+                             f"{100 * c.loss:.0f}% loss",
+            "platform_reports_sent": int(res.platform_link.get("sent", 0)),
+            "platform_reports_lost": int(res.platform_link.get("lost", 0))}
 
 
 def _fault_metrics(cfg: LandConfig, res: LoopResult) -> dict:
@@ -381,5 +395,8 @@ def format_metrics(m: dict) -> str:
                      f"{_num(m['latency_mean_s'], 3)} +- {_num(m['latency_std_s'], 3)} s ({m['latency_spikes']} "
                      f"spikes, {m['measurements_too_old']} too old), GNSS outage {m['gnss_outage_s']:.1f} s, "
                      f"gusts {m['gusts']}")
+    if m.get("platform_reports_sent") is not None:
+        lines.append(f"  platform link: {m['platform_link']}; {m['platform_reports_sent']} reports sent, "
+                     f"{m['platform_reports_lost']} lost")
     lines.append(f"  plans: {m['plans']} ({m['plans_failed']} failed), solvers {', '.join(m['plan_solvers']) or '-'}")
     return "\n".join(lines)

@@ -78,6 +78,7 @@ from ..scenes import motion as _motion
 from ..scenes import plant as _plant
 from ..scenes.faults import FAULT_NAMES, DiscreteGusts, FaultConfig, OutageDrift
 from ..scenes.navigation import NavigationConfig, NavigationSensor, NavState
+from ..scenes.platform_link import PlatformLink, PlatformLinkConfig
 from ..scenes.quadrotor import R_GC
 from ..scenes.scenario import R_PF, TAG_LIFT, ScenarioConfig, WorldState, pad_design
 from ..scenes.sun import direction_to_sun_W, sun_angles_deg
@@ -158,6 +159,7 @@ class LandConfig:
     ekf: EKFConfig = field(default_factory=EKFConfig)
     measurement_noise: MeasurementNoiseConfig = field(default_factory=MeasurementNoiseConfig)
     acceleration: AccelerationConfig = field(default_factory=AccelerationConfig)
+    platform_link: PlatformLinkConfig = field(default_factory=PlatformLinkConfig)
     navigation: NavigationConfig = field(default_factory=NavigationConfig)
     rates: RatesConfig = field(default_factory=RatesConfig)
     plant: _plant.PlantConfig = field(default_factory=_plant.PlantConfig)
@@ -362,6 +364,7 @@ class LoopResult:
     ekf_resets: int
     video: tuple[tuple[np.ndarray, object], ...]
     faults: dict = field(default_factory=dict)
+    platform_link: dict = field(default_factory=dict)
 
 
 def world_state(cfg: LandConfig, t: float, ps: _motion.PlatformState, q: _plant.QuadState,
@@ -473,6 +476,11 @@ class ClosedLoop:
         self.kinematic = cfg.acceleration.method == "kinematic"
         self.accel = (KinematicAcceleration(cfg.acceleration) if self.kinematic
                       else AlongTrackAcceleration(cfg.acceleration))
+        # A cooperative platform's acceleration reports (off by default), on a generator of
+        # their own after every other one (spawned children keep their order, so enabling the
+        # link leaves every other draw as it was)
+        rng_link = np.random.default_rng(np.random.SeedSequence(cfg.seed).spawn(4 + len(FAULT_NAMES))[-1])
+        self.link = PlatformLink(cfg.platform_link, rng_link) if cfg.platform_link.enabled else None
         self.t_last_update: float | None = None   # capture time of the last measurement the EKF accepted
         self.t_accel_fed: float | None = None     # the last of those the acceleration estimate was fed
         self.poses = PoseHistory()
@@ -542,6 +550,8 @@ class ClosedLoop:
             self.recent.push(t, self.ps, self.q)
         own = self.own = self.nav.measure(self.q, gimbal.level_roll, gimbal.level_pitch)
         self.poses.push(t, own.p_W, own.R_WB, GimbalAngles(own.gimbal_roll, own.gimbal_pitch))
+        if self.link is not None and self.link.due(t):
+            self.link.step(t, _motion.acceleration(self.cfg.scenario.platform.motion, t))
         if self.step_index % self.n_cam == 0:
             true_W = (self.ps.x, self.ps.y, self.tag_z)
             if self.faults is None:
@@ -654,9 +664,12 @@ class ClosedLoop:
         if self.step_index % self.n_ekf == 0 and ekf.initialised:
             ekf.predict_to(t)
 
-    def platform_acceleration(self) -> float:
-        """The platform's forward acceleration [m/s^2] at the last accepted measurement."""
-        return self.accel.value
+    def platform_acceleration(self, t: float) -> float:
+        """The platform's forward acceleration [m/s^2] the flight software has at ``t``: a
+        cooperative platform's report while a fresh one has arrived (``platform_link``), else
+        its own estimate at the last accepted measurement."""
+        a = self.link.acceleration(t) if self.link is not None else None
+        return self.accel.value if a is None else a
 
     def _feed_kinematic(self, m: Measurement) -> None:
         """An accepted measurement to the kinematic acceleration filter, along the EKF's
@@ -722,7 +735,7 @@ class ClosedLoop:
         if self._seed is not None and self._seed[0] == tu:
             return self._seed
         at = self.ekf.estimate_at(tu) or est
-        seed = TargetState.from_estimate(at, self.platform_acceleration())
+        seed = TargetState.from_estimate(at, self.platform_acceleration(t))
         if abs(seed.omega) < self.cfg.search_omega_significance * math.sqrt(max(float(at.P[5, 5]), 0.0)):
             seed = dataclasses.replace(seed, omega=0.0)
         self._seed = (at.t, seed)
@@ -742,7 +755,7 @@ class ClosedLoop:
         if not self.kinematic and tu is not None and tu != self.t_accel_fed:   # a measurement
             self.accel.update(tu, est.v)                                         # corrected the filter
             self.t_accel_fed = tu
-        target = TargetState.from_estimate(est, self.platform_acceleration())
+        target = TargetState.from_estimate(est, self.platform_acceleration(t))
         if tu is not None:
             target = target.accelerated(t - tu, self.cfg.acceleration.hold_max_s)
         return target
@@ -905,7 +918,8 @@ class ClosedLoop:
         return LoopResult(self.status, td, t_end, wall_s, steady, tuple(self.rows), tuple(self.frames),
                           tuple(self.plans), tuple(self.events), tuple(self.mission.log), self.n_frames, self.n_det,
                           self.n_gated, tuple(self.detect_s), tuple(self.render_s), self.ekf.n_resets,
-                          tuple(self.video), self._fault_summary())
+                          tuple(self.video), self._fault_summary(),
+                          {} if self.link is None else {"sent": self.link.sent, "lost": self.link.lost})
 
     def _fault_summary(self) -> dict:
         """What the faults did (counts of the camera faults, the outages' and gusts'

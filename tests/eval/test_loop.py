@@ -505,7 +505,7 @@ def test_a_stop_and_go_platform_is_landed_on_with_its_acceleration_fed_forward()
     pairs = []
     while loop.tick():
         if loop.mission.mode == "track" and loop.step_index % 10 == 0:
-            pairs.append((_motion.acceleration(cfg.scenario.platform.motion, loop.t), loop.platform_acceleration()))
+            pairs.append((_motion.acceleration(cfg.scenario.platform.motion, loop.t), loop.platform_acceleration(loop.t)))
     res = loop.result(0.0)
     assert res.status == "touchdown" and res.touchdown.success, res.touchdown
     strong = [(a, e) for a, e in pairs if abs(a) > 1.5]
@@ -559,9 +559,44 @@ def test_the_kinematic_acceleration_follows_stop_and_go_braking_closer_than_the_
         while loop.tick():
             if loop.mission.mode in ("track", "land") and loop.step_index % 10 == 0 and loop.t_last_update is not None:
                 true = _motion.acceleration(cfg.scenario.platform.motion, loop.t_last_update)
-                err.append(loop.platform_acceleration() - true)
+                err.append(loop.platform_acceleration(loop.t) - true)
         res = loop.result(0.0)
         assert res.status == "touchdown" and res.touchdown.success, (method, res.status)
         assert len(err) > 100
         rms[method] = float(np.sqrt(np.mean(np.square(err))))
     assert rms["kinematic"] < 0.9 * rms["window"], rms
+
+
+def test_a_cooperative_platforms_reports_give_the_controllers_its_braking():
+    # Stop-and-go at 10 m/s on the nested pad, geometric camera, seed 0, 12 s: with the
+    # platform's own acceleration reports (10 Hz, 0.1 s latency, 0.1 m/s^2 noise, 5% loss, no
+    # bias) the acceleration the controllers get at t is within 0.4 m/s^2 RMS of the
+    # platform's true one at t (measured 0.30: the report's 0.1 s latency is 0.3 m/s^2 of
+    # lag at the profile's 3.1 m/s^3 jerk), under 0.6 of the camera-only kinematic filter's
+    # (measured 0.63: 0.48); the flight lands, and metrics.json labels the cooperative link.
+    from alight.config import replace_path
+    from alight.eval.land import landing_metrics
+    from alight.scenes import motion as _motion
+
+    base = dataclasses.replace(load_scenario("default"), camera_mode="geometric", seed=0, max_time_s=12.0)
+    for key, value in (("scenario.platform.motion.profile", "stop-and-go"), ("scenario.platform.motion.speed", 10.0),
+                       ("scenario.tag.pad", "tagCustom48h12-2level"), ("platform_link.accel_bias_sigma_mps2", 0.0)):
+        base = replace_path(base, key, value)
+    rms, results = {}, {}
+    for enabled in (False, True):
+        cfg = replace_path(base, "platform_link.enabled", enabled)
+        loop, err = ClosedLoop(cfg), []
+        while loop.tick():
+            if loop.mission.mode in ("track", "land") and loop.step_index % 10 == 0 and loop.t_last_update is not None:
+                err.append(loop.platform_acceleration(loop.t) - _motion.acceleration(cfg.scenario.platform.motion,
+                                                                                     loop.t))
+        results[enabled] = res = loop.result(0.0)
+        assert res.status == "touchdown" and res.touchdown.success, (enabled, res.status)
+        assert len(err) > 100
+        rms[enabled] = float(np.sqrt(np.mean(np.square(err))))
+    assert rms[True] < 0.4 and rms[True] < 0.6 * rms[False], rms
+    m_on = landing_metrics(replace_path(base, "platform_link.enabled", True), results[True], "geometric")
+    m_off = landing_metrics(base, results[False], "geometric")
+    assert m_on["platform_link"].startswith("cooperative") and m_on["platform_reports_sent"] >= 80
+    assert 0 <= m_on["platform_reports_lost"] < 0.15 * m_on["platform_reports_sent"]
+    assert m_off["platform_link"].startswith("none") and "platform_reports_sent" not in m_off
