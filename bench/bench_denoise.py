@@ -10,7 +10,13 @@ Shadow-sweep's scene (sunsky, the building edge, the b/w tag gliding from 4 to 2
   detector puts a tag's outer corners ~0.3 px inside along each axis, ~0.4 px in all,
   even at 256 spp: its floor; their mean cancels to 0.01 px) and against the same
   detector on the 256-spp reference render (the render's grain alone), and the mean signed
-  offset against that reference (does the denoiser move edges? target <= 0.05 px);
+  offset against that reference;
+* the same corners measured independently of any corner model, by line fits to the
+  square's four sides in linear light (:func:`alight.eval.corners.edge_fit_corners`, no
+  floor of its own: 0.002 px median on synthetic tags): median [px] against the truth (the
+  issue's per-corner target, <= 0.3 px) and the mean RADIAL offset against the truth,
+  + outwards (does the denoiser move tag edges? a square that grows or shrinks cancels in
+  a mean of vectors; target |bias| <= 0.05 px);
 * in the shadowed frames (10-29): AprilTag 3 (gray) recall and false detections, against
   the same on the 256-spp reference (does the denoiser invent or erase edges in shadow?).
 

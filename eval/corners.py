@@ -65,7 +65,8 @@ def _bilinear(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def _area_edges(prof: np.ndarray, offs: np.ndarray, dark: float, light: float) -> np.ndarray:
-    """(N,) [px] edge offset of each profile (N, M) sampled at ``offs`` (M,) [px] (dark side
+    """(N,) [px] edge offset of each profile (N, M) sampled at ``offs`` (M,) [px] (uniform,
+    symmetric about 0: a window off centre biases every edge by its shift; dark side
     negative): the step from ``dark`` to ``light`` with the same integral over the profile.
 
     A step at e has integral D (e + h) + L (h - e) over [-h, h], so e = (h (D + L) - I) /
@@ -73,7 +74,8 @@ def _area_edges(prof: np.ndarray, offs: np.ndarray, dark: float, light: float) -
     where the pixel centres fall under the edge (the blurred step is band-limited: the
     samples' trapezoid sum is its integral)."""
     h = 0.5 * (offs[-1] - offs[0])
-    integral = np.trapezoid(prof, offs, axis=1)
+    step = offs[1] - offs[0]                              # uniform: the trapezoid rule
+    integral = step * (prof.sum(axis=1) - 0.5 * (prof[:, 0] + prof[:, -1]))
     return (h * (dark + light) - integral) / (light - dark)
 
 
@@ -94,7 +96,8 @@ def edge_points(lin: np.ndarray, p0: np.ndarray, p1: np.ndarray, inside: np.ndar
         return np.empty((0, 2))
     s = np.arange(clear, length - clear + 1e-9, 0.5)
     h = profile_half_cells * cell_px
-    offs = np.arange(-h, h + 1e-9, step_px)
+    n_half = max(int(round(h / step_px)), 2)
+    offs = np.linspace(-n_half * step_px, n_half * step_px, 2 * n_half + 1)   # symmetric about the edge
     base = p0[None, :] + s[:, None] * d[None, :]
     pts = base[:, None, :] + offs[None, :, None] * n[None, None, :]
     prof = _bilinear(lin, pts[..., 0], pts[..., 1])

@@ -50,10 +50,9 @@ def radial(c: np.ndarray, truth: np.ndarray) -> np.ndarray:
 
 def test_edge_fit_recovers_the_true_corners_of_area_sampled_tags(rng):
     """20 random poses (tags of 25-55 px, tilted up to 29 deg), approximate corners up to
-    0.7 px off: median within 0.04 px of the truth, every corner within 0.12 px, radial
-    bias under 0.03 px (measured 0.02 median, 0.06 max, +0.015 radial: a box footprint is
-    not band-limited, so a little phase error is left; a render's reconstruction filter
-    smooths it away)."""
+    0.7 px off: median within 0.02 px of the truth, every corner within 0.08 px, radial bias
+    under 0.01 px (measured 0.002 median, 0.034 max; a profile window 0.025 px off centre,
+    before, had left 0.02 px median and +0.015 px radial)."""
     err, rad = [], []
     for _ in range(20):
         img, truth = synthetic(pose(rng))
@@ -62,8 +61,8 @@ def test_edge_fit_recovers_the_true_corners_of_area_sampled_tags(rng):
         assert c is not None
         err.extend(np.linalg.norm(c - truth, axis=1))
         rad.extend(radial(c, truth))
-    assert np.median(err) < 0.04 and np.max(err) < 0.12, (np.median(err), np.max(err))
-    assert abs(np.mean(rad)) < 0.03, np.mean(rad)
+    assert np.median(err) < 0.02 and np.max(err) < 0.08, (np.median(err), np.max(err))
+    assert abs(np.mean(rad)) < 0.01, np.mean(rad)
 
 
 def test_edge_fit_decodes_srgb_codes_and_the_decoding_matters(rng):
