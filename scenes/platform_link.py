@@ -23,12 +23,12 @@ reported (the camera measures it; a position report for the search is not modell
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..config import configclass, param
+from .navigation import gauss_markov_step
 
 __all__ = ["PlatformLink", "PlatformLinkConfig", "PlatformReport"]
 
@@ -88,11 +88,10 @@ class PlatformLink:
         while self.due(t):
             ts = self._k * self.period
             self._k += 1
-            dt = ts - self._t_bias
-            if dt > 0.0:
-                rho = math.exp(-dt / c.accel_bias_tau_s)
-                self.bias = rho * self.bias + c.accel_bias_sigma_mps2 * math.sqrt(1.0 - rho * rho) * float(
-                    self.rng.standard_normal())
+            if ts > self._t_bias:
+                self.bias = float(gauss_markov_step(np.array([self.bias]), ts - self._t_bias,
+                                                    np.array([c.accel_bias_sigma_mps2]), c.accel_bias_tau_s,
+                                                    self.rng)[0])
                 self._t_bias = ts
             noise = c.accel_sigma_mps2 * float(self.rng.standard_normal())
             self.sent += 1
