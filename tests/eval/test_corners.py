@@ -23,16 +23,21 @@ def synthetic(T_CF: np.ndarray, ss: int = 8, dark: float = 0.04, light: float = 
     L, cells = T.total_size(SPEC), T.tag_cells(SPEC.family, SPEC.tag_id)
     d = L / cells.shape[0]
     H_inv = np.linalg.inv(K @ np.column_stack([T_CF[:3, 0], T_CF[:3, 1], T_CF[:3, 3]]))
+    printed = frames.transform_points(T_CF, T.tag_corners_F(SPEC) * (L / SPEC.size)) @ K.T
+    lo = np.clip(np.floor((printed[:, :2] / printed[:, 2:]).min(axis=0)).astype(int) - 2, 0, None)
+    hi = np.minimum(np.ceil((printed[:, :2] / printed[:, 2:]).max(axis=0)).astype(int) + 3, SHAPE[::-1])
+    h, w = hi[1] - lo[1], hi[0] - lo[0]              # only the printed tag's box is sampled
     sub = (np.arange(ss) + 0.5) / ss - 0.5
-    v, u = np.meshgrid(np.repeat(np.arange(SHAPE[0]), ss) + np.tile(sub, SHAPE[0]),
-                       np.repeat(np.arange(SHAPE[1]), ss) + np.tile(sub, SHAPE[1]), indexing="ij")
+    v, u = np.meshgrid(lo[1] + np.repeat(np.arange(h), ss) + np.tile(sub, h),
+                       lo[0] + np.repeat(np.arange(w), ss) + np.tile(sub, w), indexing="ij")
     xyw = np.stack([u, v, np.ones_like(u)], axis=-1) @ H_inv.T
     x, y = xyw[..., 0] / xyw[..., 2], xyw[..., 1] / xyw[..., 2]
     col, row = np.floor((x + L / 2) / d).astype(int), np.floor((y + L / 2) / d).astype(int)
     inside = (col >= 0) & (col < cells.shape[1]) & (row >= 0) & (row < cells.shape[0])
     val = np.full(u.shape, GROUND)
     val[inside] = np.where(cells[row[inside], col[inside]] > 0, light, dark)
-    img = val.reshape(SHAPE[0], ss, SHAPE[1], ss).mean(axis=(1, 3))
+    img = np.full(SHAPE, GROUND)
+    img[lo[1]:hi[1], lo[0]:hi[0]] = val.reshape(h, ss, w, ss).mean(axis=(1, 3))
     uv = frames.transform_points(T_CF, T.tag_corners_F(SPEC)) @ K.T
     return img, uv[:, :2] / uv[:, 2:]
 
