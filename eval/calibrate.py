@@ -30,6 +30,7 @@ in the output folder, both written to a temporary name and renamed.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass
@@ -52,7 +53,8 @@ class CalibrationResult:
     ``sigma_px``, ``sigma_common_px`` [px]: the white corner noise; ``bias_range_frac``,
     ``bias_lateral_px``: the systematic terms; ``mean_nis``: the mean normalised residual
     at the fit (3 expected); ``n``: detections used; ``sequences``: per sequence
-    (index, n, mean range fraction, mean image offset u, v [px])."""
+    (index, n, mean range fraction, mean image offset u, v [px]); ``input``: the images the
+    variant was scored on ("delivered", or "oracle-radiance": the renderer's EXR, labelled)."""
 
     variant: str
     n: int
@@ -63,6 +65,7 @@ class CalibrationResult:
     mean_nis: float
     range_m: tuple[float, float]
     sequences: tuple[tuple[int, int, float, float, float], ...]
+    input: str = "delivered"
 
 
 @dataclass(frozen=True)
@@ -170,7 +173,7 @@ def calibrate(inp, range_m: tuple[float, float] = (0.0, math.inf)) -> Calibratio
         raise InputError(f"{inp.scores}: {len(samples)} usable detections of variant {inp.variant!r} "
                          f"(a chosen tag with a pose, in frame, range {range_m[0]:g}-{range_m[1]:g} m): "
                          "need at least 10 to calibrate")
-    return fit_noise(samples, inp.variant)
+    return dataclasses.replace(fit_noise(samples, inp.variant), input=inp.input)
 
 
 def _noise_toml(res: CalibrationResult, dataset: Path) -> str:
@@ -185,7 +188,8 @@ def _noise_toml(res: CalibrationResult, dataset: Path) -> str:
 
 
 def summary_text(res: CalibrationResult) -> str:
-    lines = [f"calibrated {res.variant}: {res.n} detections at {res.range_m[0]:.2f}-{res.range_m[1]:.2f} m",
+    oracle = "" if res.input == "delivered" else f" (scored on {res.input.upper()}, not the delivered images)"
+    lines = [f"calibrated {res.variant}{oracle}: {res.n} detections at {res.range_m[0]:.2f}-{res.range_m[1]:.2f} m",
              f"  white corner noise   sigma_px = {res.sigma_px:.3f} px, sigma_common_px = {res.sigma_common_px:.3f} px "
              f"(mean normalised residual {res.mean_nis:.2f}, 3 expected)",
              f"  systematic (RMS over sequences)   bias_range_frac = {res.bias_range_frac:.5f}, "
@@ -206,6 +210,7 @@ def run_calibrate(path, variant: str, out_dir, range_m: tuple[float, float] = (0
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     doc = {"dataset": str(inp.dataset), "scores": str(inp.scores), "variant": res.variant, "n": res.n,
+           "input": inp.input, "camera": inp.camera,
            "range_m": list(res.range_m), "requested_range_m": [range_m[0], range_m[1] if math.isfinite(range_m[1])
                                                                else None],
            "noise": {"model": "pnp", "sigma_px": res.sigma_px, "sigma_common_px": res.sigma_common_px,

@@ -78,6 +78,7 @@ def test_calibrate_command_on_a_scored_dataset(scored, tmp_path, capsys):
     assert "calibrated gray:" in out and "sigma_px" in out
     doc = json.loads((tmp_path / "cal" / "calibration.json").read_text())
     assert doc["n"] == n_chosen >= 10 and sum(s["n"] for s in doc["sequences"]) == n_chosen
+    assert doc["input"] == "delivered" and "ORACLE" not in out
     assert 1.8 < doc["range_m"][0] <= doc["range_m"][1] < 2.6, doc["range_m"]    # the glide: 2.2 -> 2.0 m above the pad
     noise = tomllib.loads((tmp_path / "cal" / "noise.toml").read_text())["noise"]
     assert math.isclose(noise["sigma_px"], doc["noise"]["sigma_px"], rel_tol=1e-3) and noise["sigma_px"] > 0.0
