@@ -103,7 +103,7 @@ def _samples(inp, range_m: tuple[float, float]) -> list[CalibrationSample]:
                 continue
             p = np.asarray(det["T_CF"], dtype=float)[:3, 3]
             out.append(CalibrationSample(seq, p - p_true, p_true, T_true[:3, :3],
-                               inp.f_px * float(sc.get("scale") or 1.0), size))
+                                         inp.f_px * float(sc.get("scale") or 1.0), size))
     return out
 
 
@@ -113,10 +113,10 @@ def _sequence_bias(samples: list[CalibrationSample]) -> tuple[dict, tuple]:
     for seq in sorted({s.sequence for s in samples}):
         ss = [s for s in samples if s.sequence == seq]
         means[seq] = np.mean([s.err_C for s in ss], axis=0)
-        rng = [(np.linalg.norm(s.p_C + s.err_C) - np.linalg.norm(s.p_C)) / np.linalg.norm(s.p_C) for s in ss]
+        frac = [(np.linalg.norm(s.p_C + s.err_C) - np.linalg.norm(s.p_C)) / np.linalg.norm(s.p_C) for s in ss]
         du = [s.f_px * ((s.p_C[0] + s.err_C[0]) / (s.p_C[2] + s.err_C[2]) - s.p_C[0] / s.p_C[2]) for s in ss]
         dv = [s.f_px * ((s.p_C[1] + s.err_C[1]) / (s.p_C[2] + s.err_C[2]) - s.p_C[1] / s.p_C[2]) for s in ss]
-        rows.append((seq, len(ss), float(np.mean(rng)), float(np.mean(du)), float(np.mean(dv))))
+        rows.append((seq, len(ss), float(np.mean(frac)), float(np.mean(du)), float(np.mean(dv))))
     return means, tuple(rows)
 
 

@@ -34,8 +34,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from alight.render.sensor import srgb_decode
-from alight.scenes.tags import family_layout
+from ..render.sensor import srgb_decode
+from ..scenes.tags import family_layout
 
 __all__ = ["edge_fit_corners", "edge_points"]
 
