@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import platform
 import time
 
@@ -157,6 +158,9 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="320x240 only, spp 1, 4, 16")
     ap.add_argument("--frames", type=int, default=30, help="frames of the 30-frame sequence (10 lit, then shadow)")
     ap.add_argument("--res", default="320x240,640x480", help="resolutions, e.g. 320x240,640x480")
+    ap.add_argument("--no-reference", action="store_true",
+                    help="skip the 256-spp reference render (its columns read nan): the corner-vs-truth and "
+                         "edge-fit columns need none")
     ap.add_argument("--spp", default="1,2,4,9,16,36,64",
                     help="samples per pixel (the multijitter sampler rounds to a product of two near-equal "
                          "integers: 32 would render 35)")
@@ -171,6 +175,14 @@ def main() -> None:
           "edge-fit radial bias [px] | shadow recall (gray) | false |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for res in resolutions:
+        if a.no_reference:
+            ref = {"corners": [None] * min(10, a.frames), "recall": "-"}
+            for spp, (dn, q) in itertools.product(spps, (("none", "high"), ("oidn", "high"), ("oidn", "fast"))):
+                r = run_case(res, spp, dn, ref, a.frames, q)
+                print(f"| {r['res']} | {r['spp']} | {r['denoise']} | {r['ms']:.0f} | - | {r['corner_median_px']:.3f} | "
+                      f"- | {r['corners_found']}/{r['lit']} | - | {r['fit_median_px']:.3f} | "
+                      f"{r['fit_radial_px']:+.3f} | {r['shadow_recall']} | {r['false']} |", flush=True)
+            continue
         ref = reference(res, a.frames)
         print(f"| {res[0]}x{res[1]} | 256 | none (reference) | - | - | {ref['corner_median_px']:.3f} | 0 | - | 0 | "
               f"{ref['fit_median_px']:.3f} | {ref['fit_radial_px']:+.3f} | {ref['recall']} | - |", flush=True)

@@ -15,8 +15,9 @@ would, from the four straight edges, with no corner model at all:
    (normal-border families), both as far from the next edge.
 2. The image is decoded to LINEAR intensity first (``encoding``): a blurred step is
    point-symmetric about the edge in linear light only (sRGB's concave code moves it into
-   the dark side). The dark and light levels are the side's medians at the profiles'
-   ends, and each profile's edge point is where a sharp step between them has the
+   the dark side). The dark and light levels are the side's MEANS at the profiles' ends
+   (like the integral: a render's grain is skewed, and medians read the square up to
+   0.2 px small at 2 spp), and each profile's edge point is where a sharp step between them has the
    profile's integral (:func:`_area_edges`): the 50% crossing of the bilinear
    interpolant was measured 0.1-0.15 px off, in or out with the pixel phase, on
    near-axis-aligned renders (every side at the same phase); the integral is phase-free.
@@ -105,7 +106,9 @@ def edge_points(lin: np.ndarray, p0: np.ndarray, p1: np.ndarray, inside: np.ndar
     prof, base = prof[good], base[good]
     if prof.shape[0] < 5:
         return np.empty((0, 2))
-    dark, light = float(np.median(prof[:, 0])), float(np.median(prof[:, -1]))
+    # means, not medians: the integral is a mean, and a render's grain is skewed (with median
+    # levels raw 2-spp renders read the square 0.06-0.2 px small)
+    dark, light = float(np.mean(prof[:, 0])), float(np.mean(prof[:, -1]))
     if not light > dark:
         return np.empty((0, 2))
     e = _area_edges(prof, offs, dark, light)
