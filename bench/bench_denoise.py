@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import itertools
 import platform
 import time
 
@@ -81,18 +80,12 @@ def _corners(gray: np.ndarray):
     return None if not d else d[0].corners_px
 
 
-def _radial(c: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """(4,) [px] each corner's offset from the truth along the truth's outward diagonal."""
-    out = truth - truth.mean(axis=0)
-    return np.sum((c - truth) * out / np.linalg.norm(out, axis=1)[:, None], axis=1)
-
-
 def _edge_fit(gray: np.ndarray, approx, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """(per-corner error [px], radial offset [px]) of the edge-fit corners, or None."""
-    from alight.eval.corners import edge_fit_corners
+    from alight.eval.corners import edge_fit_corners, radial_offsets
 
     c = edge_fit_corners(gray, approx) if approx is not None else None
-    return None if c is None else (np.linalg.norm(c - truth, axis=1), _radial(c, truth))
+    return None if c is None else (np.linalg.norm(c - truth, axis=1), radial_offsets(c, truth))
 
 
 def _recall(imgs, truths) -> tuple[int, int, int]:
@@ -177,15 +170,10 @@ def main() -> None:
     for res in resolutions:
         if a.no_reference:
             ref = {"corners": [None] * min(10, a.frames), "recall": "-"}
-            for spp, (dn, q) in itertools.product(spps, (("none", "high"), ("oidn", "high"), ("oidn", "fast"))):
-                r = run_case(res, spp, dn, ref, a.frames, q)
-                print(f"| {r['res']} | {r['spp']} | {r['denoise']} | {r['ms']:.0f} | - | {r['corner_median_px']:.3f} | "
-                      f"- | {r['corners_found']}/{r['lit']} | - | {r['fit_median_px']:.3f} | "
-                      f"{r['fit_radial_px']:+.3f} | {r['shadow_recall']} | {r['false']} |", flush=True)
-            continue
-        ref = reference(res, a.frames)
-        print(f"| {res[0]}x{res[1]} | 256 | none (reference) | - | - | {ref['corner_median_px']:.3f} | 0 | - | 0 | "
-              f"{ref['fit_median_px']:.3f} | {ref['fit_radial_px']:+.3f} | {ref['recall']} | - |", flush=True)
+        else:
+            ref = reference(res, a.frames)
+            print(f"| {res[0]}x{res[1]} | 256 | none (reference) | - | - | {ref['corner_median_px']:.3f} | 0 | - | 0 | "
+                  f"{ref['fit_median_px']:.3f} | {ref['fit_radial_px']:+.3f} | {ref['recall']} | - |", flush=True)
         for spp in spps:
             base = None
             for dn, q in (("none", "high"), ("oidn", "high"), ("oidn", "fast")):

@@ -114,9 +114,9 @@ def _sequence_bias(samples: list[CalibrationSample]) -> tuple[dict, tuple]:
         ss = [s for s in samples if s.sequence == seq]
         means[seq] = np.mean([s.err_C for s in ss], axis=0)
         frac = [(np.linalg.norm(s.p_C + s.err_C) - np.linalg.norm(s.p_C)) / np.linalg.norm(s.p_C) for s in ss]
-        du = [s.f_px * ((s.p_C[0] + s.err_C[0]) / (s.p_C[2] + s.err_C[2]) - s.p_C[0] / s.p_C[2]) for s in ss]
-        dv = [s.f_px * ((s.p_C[1] + s.err_C[1]) / (s.p_C[2] + s.err_C[2]) - s.p_C[1] / s.p_C[2]) for s in ss]
-        rows.append((seq, len(ss), float(np.mean(frac)), float(np.mean(du)), float(np.mean(dv))))
+        duv = np.mean([s.f_px * ((s.p_C + s.err_C)[:2] / (s.p_C + s.err_C)[2] - s.p_C[:2] / s.p_C[2]) for s in ss],
+                      axis=0)                                 # the tag centre's image offset (u, v) [px]
+        rows.append((seq, len(ss), float(np.mean(frac)), float(duv[0]), float(duv[1])))
     return means, tuple(rows)
 
 

@@ -38,7 +38,7 @@ import numpy as np
 from ..render.sensor import srgb_decode
 from ..scenes.tags import family_layout
 
-__all__ = ["edge_fit_corners", "edge_points"]
+__all__ = ["edge_fit_corners", "edge_points", "radial_offsets"]
 
 
 def _linear(gray: np.ndarray, encoding: str) -> np.ndarray:
@@ -168,3 +168,11 @@ def edge_fit_corners(gray: np.ndarray, corners_px: np.ndarray, family: str = "ta
             return None
         c = np.array(new)
     return c
+
+
+def radial_offsets(corners_px: np.ndarray, truth_px: np.ndarray) -> np.ndarray:
+    """(4,) [px] each corner's offset from the true one along the true square's outward
+    diagonal (+ outwards): a square that grows or shrinks, which a mean of the offset
+    vectors cancels."""
+    out = truth_px - truth_px.mean(axis=0)
+    return np.sum((corners_px - truth_px) * out / np.linalg.norm(out, axis=1)[:, None], axis=1)

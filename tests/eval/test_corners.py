@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from alight import frames
-from alight.eval.corners import edge_fit_corners
+from alight.eval.corners import edge_fit_corners, radial_offsets
 from alight.render.sensor import srgb_encode
 from alight.scenes import tags as T
 
@@ -48,11 +48,6 @@ def pose(rng) -> np.ndarray:
     return frames.make_T(R, [rng.uniform(-0.1, 0.1), rng.uniform(-0.08, 0.08), rng.uniform(0.9, 1.4)])
 
 
-def radial(c: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    out = truth - truth.mean(axis=0)
-    return np.sum((c - truth) * out / np.linalg.norm(out, axis=1)[:, None], axis=1)
-
-
 def test_edge_fit_recovers_the_true_corners_of_area_sampled_tags(rng):
     """20 random poses (tags of 25-55 px, tilted up to 29 deg), approximate corners up to
     0.7 px off: median within 0.02 px of the truth, every corner within 0.08 px, radial bias
@@ -65,7 +60,7 @@ def test_edge_fit_recovers_the_true_corners_of_area_sampled_tags(rng):
         c = edge_fit_corners(img, approx, encoding="linear")
         assert c is not None
         err.extend(np.linalg.norm(c - truth, axis=1))
-        rad.extend(radial(c, truth))
+        rad.extend(radial_offsets(c, truth))
     assert np.median(err) < 0.02 and np.max(err) < 0.08, (np.median(err), np.max(err))
     assert abs(np.mean(rad)) < 0.01, np.mean(rad)
 
@@ -81,7 +76,7 @@ def test_edge_fit_decodes_srgb_codes_and_the_decoding_matters(rng):
         approx = truth + rng.uniform(-0.5, 0.5, truth.shape)
         c = edge_fit_corners(codes, approx)
         err.extend(np.linalg.norm(c - truth, axis=1))
-        rad_wrong.extend(radial(edge_fit_corners(codes, approx, encoding="linear"), truth))
+        rad_wrong.extend(radial_offsets(edge_fit_corners(codes, approx, encoding="linear"), truth))
     assert np.median(err) < 0.05, np.median(err)
     assert np.mean(rad_wrong) < -0.1, np.mean(rad_wrong)
 
