@@ -5,7 +5,10 @@ config: a built-in scenario, a land TOML and/or inline overrides) plus axes over
 keys of :class:`~alight.eval.loop.LandConfig`. An axis is a list (``values``: a grid),
 named cases (``cases``: each a bundle of overrides), or a range (``range``: sampled by
 a seeded Latin hypercube, ``samples`` points shared by every grid cell, so the cells of
-a grid axis such as the detector are compared at the same sampled points). ``[[part]]``
+a grid axis such as the detector are compared at the same sampled points). A
+``per_seed`` axis ([low, high]) is no cell: each flight seed draws its own value
+(:func:`per_seed_value`; the same seed the same value in every cell), a covariate the
+trials average over (a stop-and-go platform's phase at t = 0). ``[[part]]``
 tables split the design into sub-designs with their own fixed overrides and axes (a
 straight road at 2-30 m/s beside a circle at 2-12 m/s); every cell runs
 ``trials_per_cell`` seeds (``first_seed``, ``first_seed + 1``, ...: the same seeds in
@@ -90,19 +93,24 @@ class AxisConfig:
     name: str = param("", doc="column name in the tables (default: the key; required for 'cases')")
     values: tuple[Any, ...] = param((), doc="a grid: every value is run")
     range: tuple[float, ...] = param((), doc="[low, high]: sampled by the campaign's Latin hypercube")
+    per_seed: tuple[float, ...] = param((), doc="[low, high]: drawn uniformly for each flight seed (the same seed "
+                                                "draws the same value in every cell): a covariate of the trials, "
+                                                "not a cell of the design")
     cases: Any = param(None, doc="named cases, a table NAME -> {dotted key = value, ...}: every case is run")
 
     def __post_init__(self):
-        kinds = [k for k, v in (("values", self.values), ("range", self.range), ("cases", self.cases)) if v]
+        kinds = [k for k, v in (("values", self.values), ("range", self.range), ("per_seed", self.per_seed),
+                                ("cases", self.cases)) if v]
         if len(kinds) != 1:
-            raise ValueError(f"values, range or cases: give exactly one (got {', '.join(kinds) or 'none'})")
+            raise ValueError(f"values, range, per_seed or cases: give exactly one (got {', '.join(kinds) or 'none'})")
         if self.cases is not None and (not isinstance(self.cases, dict) or not self.name):
             raise ValueError("cases must be a table of named cases, and the axis needs a name")
-        if self.range and (len(self.range) != 2 or not self.range[0] < self.range[1]):
-            raise ValueError(f"range must be [low, high] with low < high, got {list(self.range)}")
+        for kind, r in (("range", self.range), ("per_seed", self.per_seed)):
+            if r and (len(r) != 2 or not r[0] < r[1]):
+                raise ValueError(f"{kind} must be [low, high] with low < high, got {list(r)}")
         if not self.cases and not self.key:
             raise ValueError("key: required (a dotted key of the land config, or 'casters')")
-        if self.key == "casters" and (self.range or any(v not in CASTER_LAYOUTS for v in self.values)):
+        if self.key == "casters" and (self.range or self.per_seed or any(v not in CASTER_LAYOUTS for v in self.values)):
             raise ValueError(f"key 'casters' takes values among {list(CASTER_LAYOUTS)}")
 
     @property
@@ -273,12 +281,28 @@ def _apply_axis(cfg: LandConfig, ax: AxisConfig, value, lay: CasterLayoutConfig,
     return _override(cfg, {ax.key: value}, where, source)
 
 
-def _part_cells(cfg: CampaignConfig, pi: int, part: PartConfig | None):
-    """(axes with their 'where' names, list of cells), a cell being one value per axis
-    in axis order: Latin-hypercube point outermost, then the grid axes' product."""
+def _axes(cfg: CampaignConfig, pi: int, part: PartConfig | None, per_seed: bool) -> list[tuple[AxisConfig, str]]:
+    """The campaign's and the part's axes with their 'where' names: the per-seed ones, or the others."""
     axes = [(a, f"axis[{i}]") for i, a in enumerate(cfg.axis)]
     if part is not None:
         axes += [(a, f"part[{pi}].axis[{i}]") for i, a in enumerate(part.axis)]
+    return [(a, w) for a, w in axes if bool(a.per_seed) == per_seed]
+
+
+def per_seed_value(cfg: CampaignConfig, ax: AxisConfig, seed: int) -> float:
+    """The value of a ``per_seed`` axis for flight ``seed``: uniform in [low, high), from
+    the campaign's seed, the flight seed and the axis's column name, so the same seed draws
+    the same value in every cell and part (common random numbers)."""
+    tag = int.from_bytes(hashlib.sha256(ax.column.encode()).digest()[:8], "little")
+    u = np.random.default_rng(np.random.SeedSequence([cfg.seed, seed, tag])).random()
+    return float(ax.per_seed[0] + u * (ax.per_seed[1] - ax.per_seed[0]))
+
+
+def _part_cells(cfg: CampaignConfig, pi: int, part: PartConfig | None):
+    """(the design's axes with their 'where' names, list of cells), a cell being one value
+    per axis in axis order: Latin-hypercube point outermost, then the grid axes' product.
+    The ``per_seed`` axes are not cells (:func:`expand` draws them per trial)."""
+    axes = _axes(cfg, pi, part, per_seed=False)
     ranged = [a for a, _ in axes if a.range]
     n = ((part.samples if part is not None and part.samples else cfg.samples) if ranged else 1)
     u = latin_hypercube(n, len(ranged), np.random.default_rng(np.random.SeedSequence([cfg.seed, pi])))
@@ -308,16 +332,17 @@ def expand(cfg: CampaignConfig, source) -> list[Trial]:
     for pi, part in parts:
         pbase = base if part is None else _override(base, part.overrides, f"part[{pi}].overrides", source)
         axes, cells = _part_cells(cfg, pi, part)
+        drawn = _axes(cfg, pi, part, per_seed=True)
+        for (a, where), end in itertools.product(drawn, (0, 1)):   # both ends valid: every draw is
+            _apply_axis(pbase, a, a.per_seed[end], cfg.casters, where, source)
         n_seeds = part.trials_per_cell if part is not None and part.trials_per_cell else cfg.trials_per_cell
-        order = sorted(range(len(axes)), key=lambda i: axes[i][0].key == "casters")  # layouts read the final sun/motion
         for cell in cells:
-            c = pbase
-            for i in order:
-                c = _apply_axis(c, axes[i][0], cell[i], cfg.casters, axes[i][1], source)
-            values = tuple((a.column, _cell_value(v)) for (a, _), v in zip(axes, cell))
+            fixed = None if drawn else _trial_config(pbase, zip(axes, cell), cfg, source)   # the same for every seed
             for j in range(n_seeds):
                 seed = cfg.first_seed + j
-                land = dataclasses.replace(c, seed=seed)
+                values = [*zip(axes, cell), *(((a, w), per_seed_value(cfg, a, seed)) for a, w in drawn)]
+                land = dataclasses.replace(fixed or _trial_config(pbase, values, cfg, source), seed=seed)
+                values = tuple((a.column, _cell_value(v)) for (a, _), v in values)
                 key = trial_key(land, cfg)
                 if key in seen:
                     raise ConfigError("axis", f"{source}: trials {seen[key]} and {len(out)} are the same flight "
@@ -325,6 +350,15 @@ def expand(cfg: CampaignConfig, source) -> list[Trial]:
                 seen[key] = len(out)
                 out.append(Trial(len(out), key, part.name if part is not None else "", values, seed, land))
     return out
+
+
+def _trial_config(base: LandConfig, values, cfg: CampaignConfig, source) -> LandConfig:
+    """``base`` with every ((axis, where), value) applied, the shadow layouts last (they read
+    the trial's final sun and motion)."""
+    c = base
+    for (a, where), v in sorted(values, key=lambda av: av[0][0].key == "casters"):
+        c = _apply_axis(c, a, v, cfg.casters, where, source)
+    return c
 
 
 def _cell_value(v):

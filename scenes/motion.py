@@ -26,6 +26,10 @@ class MotionConfig:
     speed: float = param(1.0, ge=0.0, le=30.0, doc="cruise speed v [m/s]")
     turn_radius: float = param(10.0, gt=0.0, doc="circle / figure-eight radius [m]")
     period: float = param(8.0, gt=0.0, doc="stop-and-go period [s] (half driving, half stopped, smooth ramps)")
+    cycle_offset_s: float = param(0.0, ge=0.0, le=3600.0,
+                                  doc="[s] how far into its stop-and-go cycle the platform is at t = 0 (0: at "
+                                      "full speed, braking next; period / 2: stopped, pulling away next). Which "
+                                      "phase a landing meets decides it: campaigns draw it per seed")
     start_xy: tuple[float, float] = param((0.0, 0.0), doc="start position in W [m]")
     start_heading_deg: float = param(0.0, ge=-360.0, le=360.0, doc="start heading [deg], 0 = East (+x), counter-clockwise")
 
@@ -62,7 +66,7 @@ def inputs(cfg: MotionConfig, t: float) -> tuple[float, float]:
         return v0, (v0 / cfg.turn_radius) * math.tanh(20.0 * s)
     if cfg.profile == "stop-and-go":
         # Smooth (raised-cosine) speed between v0 and 0 with period ``period``.
-        return v0 * 0.5 * (1.0 + math.cos(2.0 * math.pi * t / cfg.period)), 0.0
+        return v0 * 0.5 * (1.0 + math.cos(2.0 * math.pi * (t + cfg.cycle_offset_s) / cfg.period)), 0.0
     raise ValueError(f"unknown motion profile {cfg.profile!r}")  # pragma: no cover
 
 

@@ -102,6 +102,40 @@ values = ["gray", "invariant+window"]
     assert [t.config.scenario.platform.motion.speed for t in other] != speeds
 
 
+def test_per_seed_axes_draw_one_value_per_flight_seed_in_every_cell(tmp_path):
+    path = tmp_path / "phase.toml"
+    path.write_text("""
+name = "phase"
+seed = 5
+trials_per_cell = 40
+[base]
+scenario = "fast-geometric"
+[base.overrides]
+"scenario.platform.motion.profile" = "stop-and-go"
+[[axis]]
+key = "scenario.platform.motion.speed"
+values = [6.0, 10.0]
+[[axis]]
+key = "scenario.platform.motion.cycle_offset_s"
+name = "cycle_offset_s"
+per_seed = [0.0, 8.0]
+""")
+    cfg, src = cp.load_campaign(config_file=str(path))
+    trials = cp.expand(cfg, src)
+    assert len(trials) == 80   # a covariate, not a cell: 2 speeds x 40 seeds
+    offsets = [t.config.scenario.platform.motion.cycle_offset_s for t in trials]
+    assert offsets == [dict(t.values)["cycle_offset_s"] for t in trials]   # the table's column is what flew
+    assert offsets[:40] == offsets[40:]   # the same seed draws the same phase at both speeds
+    assert [t.seed for t in trials[:40]] == list(range(40))
+    assert all(0.0 <= o < 8.0 for o in offsets) and len(set(offsets[:40])) == 40
+    # uniform over the cycle: 40 draws leave no quarter of it empty, and none holds over 20
+    quarters = np.bincount(np.floor(np.array(offsets[:40]) / 2.0).astype(int), minlength=4)
+    assert quarters.min() >= 1 and quarters.max() <= 20
+    assert [t.key for t in cp.expand(cfg, src)] == [t.key for t in trials]   # seeded: the same design again
+    other = cp.expand(config.replace_path(cfg, "seed", 6), src)
+    assert [t.config.scenario.platform.motion.cycle_offset_s for t in other][:40] != offsets[:40]
+
+
 @pytest.mark.parametrize("text, message", [
     ('[[axis]]\nkey = "scenario.platform.motion.sped"\nvalues = [1.0]\n',
      r"axis\[0\]\.scenario\.platform\.motion\.sped.*bad\.toml.*no such key"),
@@ -109,6 +143,10 @@ values = ["gray", "invariant+window"]
      r"axis\[0\]\.scenario\.platform\.motion\.speed.*bad\.toml.*out of range"),
     ('[[axis]]\nkey = "scenario.sun.elevation_deg"\nrange = [60.0, 20.0]\n', r"axis\[0\]\.range.*bad\.toml.*low < high"),
     ('[[axis]]\nkey = "variant"\nvalues = ["gray"]\nrange = [1.0, 2.0]\n', r"axis\[0\].*bad\.toml.*exactly one"),
+    ('[[axis]]\nkey = "scenario.platform.motion.cycle_offset_s"\nper_seed = [8.0]\n',
+     r"axis\[0\]\.per_seed.*bad\.toml.*low < high"),
+    ('[[axis]]\nkey = "scenario.platform.motion.cycle_offset_s"\nper_seed = [3000.0, 4000.0]\n',
+     r"axis\[0\]\.scenario\.platform\.motion\.cycle_offset_s.*bad\.toml.*out of range"),
     ('trials_per_cell = 0\n', r"trials_per_cell.*bad\.toml"),
     ('[[axis]]\nkey = "variant"\nvalues = ["gray", "gray"]\n', r"axis.*bad\.toml.*same flight"),
     ('[[axis]]\nkey = "casters"\nvalues = ["forest"]\n', r"axis\[0\].*bad\.toml.*casters"),

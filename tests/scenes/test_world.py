@@ -36,6 +36,18 @@ def test_stop_and_go_speed_profile():
     assert motion.inputs(cfg, 4.0)[0] == pytest.approx(0.0, abs=1e-12)
 
 
+def test_stop_and_go_cycle_offset_shifts_the_cycle_in_time():
+    base = motion.MotionConfig(profile="stop-and-go", speed=10.0, period=8.0)
+    late = motion.MotionConfig(profile="stop-and-go", speed=10.0, period=8.0, cycle_offset_s=4.0)
+    assert motion.inputs(late, 0.0)[0] == pytest.approx(0.0, abs=1e-12)          # stopped at t = 0
+    assert motion.acceleration(late, 2.0) == pytest.approx(10.0 * math.pi / 8.0, rel=1e-6)   # pulling away hardest
+    for t in (0.5, 3.0, 6.25):
+        assert motion.inputs(late, t)[0] == pytest.approx(motion.inputs(base, t + 4.0)[0], abs=1e-12)
+    # the distance driven is the integral of the shifted speed: from the stop, v0 (t - T/(2 pi) sin(2 pi t/T)) / 2
+    s = motion.trajectory(late, np.array([3.0]))[0]
+    assert s.x == pytest.approx(5.0 * (3.0 - 8.0 / (2 * math.pi) * math.sin(2 * math.pi * 3.0 / 8.0)), abs=1e-6)
+
+
 def test_solar_noon_elevation_at_summer_solstice():
     # Waterloo, ON, 2026-06-21: solar noon ~ 17:24 UTC (12:00 + 4 min/deg x 80.54 deg + 1.6 min equation of time); elevation = 90 - lat + 23.44.
     el, az = sun.solar_position("2026-06-21T17:24:00", 43.47, -80.54)
