@@ -139,7 +139,7 @@ def pid_step(state: PIDState, gains: PIDGains, error, measurement, dt: float, ra
 # --------------------------------------------------------------------------- target
 
 #: [m/s] below this the sign of an estimated speed is noise (TargetState.accelerated).
-_STOPPED_MPS = 0.3
+STOPPED_MPS = 0.3
 
 
 @dataclass(frozen=True, eq=False)
@@ -219,7 +219,7 @@ class TargetState:
         if a == 0.0 or tau == 0.0:
             return self
         h = min(tau, max(0.0, float(hold_s)))
-        sgn = -1.0 if v < -_STOPPED_MPS else 1.0     # the direction it drives, in the filter's sign
+        sgn = -1.0 if v < -STOPPED_MPS else 1.0     # the direction it drives, in the filter's sign
         u, b = max(sgn * v, 0.0), sgn * a            # speed and acceleration along it
         t_stop = -u / b if b < 0.0 else math.inf
         if h >= t_stop:

@@ -61,6 +61,7 @@ from ..control import (AttitudeCommand, LandingConfig, LandingController, Missio
                        Planner, PlannerConfig, PositionController, PositionControllerConfig, TargetState,
                        landing_request)
 from ..control.mission import Transition
+from ..control.pid import STOPPED_MPS
 from ..control.planner import Plan
 from ..detector.pipeline import DetectorConfig, parse_variant
 from ..estimation.acceleration import AccelerationConfig, AlongTrackAcceleration, KinematicAcceleration
@@ -108,6 +109,28 @@ def _search_progress(v: float, t: float, fence: float, horizon: float = math.inf
     if tau >= v0 / a:
         return v0 * t_b + v0 * v0 / (2.0 * a), 0.0, 0.0
     return v0 * t_b + v0 * tau - 0.5 * a * tau * tau, v0 - a * tau, a
+
+
+def _search_path(u: float, b: float, hold: float, t: float, fence: float,
+                 horizon: float = math.inf) -> tuple[float, float, float]:
+    """Path length [m], speed [m/s] and acceleration [m/s^2] (signed) at ``t`` [s] of a
+    search reference for a platform last seen at speed ``u`` >= 0 [m/s] with the forward
+    acceleration ``b`` [m/s^2] along it: the acceleration held for ``hold`` [s] (a braking
+    platform stops and stays: none reverses), then the speed reached, as the blind descent's
+    :meth:`TargetState.accelerated` predicts; within the geofence and the horizon as
+    :func:`_search_progress` (its cruise at the speed reached, less the distance the
+    held acceleration has not yet made up). ``b = 0``: :func:`_search_progress`."""
+    h = min(max(hold, 0.0), -u / b if b < 0.0 else math.inf)   # how long the acceleration acts
+    u_end = u + b * h
+    s_cv, speed, decel = _search_progress(u_end, t, fence, horizon)
+    m = min(t, h)
+    s = s_cv + (u * m + 0.5 * b * m * m - u_end * m)
+    if t < h:
+        speed += (u + b * t) - u_end
+    accel = (b if t < h else 0.0) - decel
+    if s >= fence:   # the held braking's head start reached the fence: hold there
+        return fence, 0.0, 0.0
+    return max(s, 0.0), max(speed, 0.0), accel
 
 
 __all__ = ["RatesConfig", "LandConfig", "Measurement", "FrameLog", "LogRow", "Decision", "LoopEvent",
@@ -174,6 +197,20 @@ class LandConfig:
     start_offset: tuple[float, float, float] = param((-2.0, 0.0, 5.0), doc="quadrotor start relative to the tag in P [m] (behind, left, above); "
                                                      "the down-looking camera must see the tag from here")
     track_offset: tuple[float, float, float] = param((-0.5, 0.0, 3.0), doc="tracking set-point relative to the tag in P [m]")
+    search_accelerates: bool = param(True, doc="a search (and a go-around without an estimate) follows the last "
+                                                "estimate's forward acceleration held for acceleration.hold_max_s, "
+                                                "as the blind descent does, then the speed reached (False: at the "
+                                                "last speed, as before): a platform lost while pulling away at "
+                                                "0.4 g is searched for where it went (bench/RESULTS.md 2026-12-22)")
+    discover_holds_height: bool = param(False, doc="while discovering, follow the target estimate at no lower "
+                                                    "than the height the quadrotor had at its first estimate (at "
+                                                    "most the recovery altitude; descend to the tracking height "
+                                                    "once tracking): a platform that pulls away at the hand-over "
+                                                    "stays in the shrinking footprint. Off by default: geometric "
+                                                    "stop-and-go at 10 m/s landed 44 of 50 with it, 42 without, but "
+                                                    "the higher discovery's noisier yaw rate lost 2 of 12 circle "
+                                                    "re-acquisitions after a 4 s gap that the default makes "
+                                                    "(bench/RESULTS.md 2026-12-22)")
     replan_every_s: float = param(0.5, gt=0.0, doc="re-plan period while landing [s] (warm-started SQP)")
     search_horizon_s: float = param(10.0, ge=0.0, doc="when the target is lost, search over where the two-wheel model "
                                                       "puts its last estimate for this long [s] (chosen; the paper "
@@ -522,6 +559,7 @@ class ClosedLoop:
         self.err = math.nan
         self.det_since_ctrl = False     # a measurement arrived since the last control tick
         self.last_target: tuple[float, TargetState] | None = None   # for the search when lost
+        self.discover_height: float | None = None   # the height a discovery holds (discover_holds_height)
         self._seed: tuple[float, TargetState] | None = None          # its cache (_search_seed)
         self.touchdown: _contact.Touchdown | None = None
         self.status = "timeout"
@@ -802,10 +840,17 @@ class ClosedLoop:
     def _tracking_reference(self, d: Decision):
         """(p_ref, v_ref, a_ff, yaw) in W: over the target, or where it should be now."""
         cfg, tg, t = self.cfg, d.target, d.t
+        if d.mode != "discover":
+            self.discover_height = None
         if tg is not None and d.mode in ("track", "discover", "land", "go-around"):
             off = cfg.track_offset
             if d.mode == "go-around":   # climb back to the go-around height over the target's track
                 off = (off[0], off[1], cfg.mission.go_around_height_m)
+            elif d.mode == "discover" and cfg.discover_holds_height:   # keep the footprint until tracking
+                if self.discover_height is None:   # latched at the first estimate of this discovery,
+                    self.discover_height = min(float(self.own.p_W[2] - tg.p_W[2]),   # at most where a
+                                               cfg.mission.recovery_altitude_m)        # search begins
+                off = (off[0], off[1], max(off[2], self.discover_height))
             return (*tg.carried_W(off), tg.theta)
         if self.last_target is None:
             # Nothing known yet: keep the course the flight began with (own velocity; the
@@ -815,23 +860,35 @@ class ClosedLoop:
             v_h = float(np.hypot(q.v_W[0], q.v_W[1]))
             heading = math.atan2(q.v_W[1], q.v_W[0]) if v_h > 0.5 else q.yaw
             self.last_target = (t, TargetState((q.p_W[0], q.p_W[1], self.tag_z), heading, v_h))
+        return self._search_reference(d)
+
+    def _search_reference(self, d: Decision):
+        """Lost (recovering, searching, or going around without an estimate): over where the
+        two-wheel model puts the last estimate now, its forward acceleration held for
+        ``acceleration.hold_max_s`` when ``search_accelerates`` (:func:`_search_path`),
+        within the geofence around it; after the search horizon, hold over the search's
+        last point. (p_ref, v_ref, a_ff, yaw) in W."""
+        cfg = self.cfg
         t_last, tg = self.last_target
-        lost = t - t_last
+        lost = d.t - t_last
         deck_z = float(tg.p_W[2])   # the last estimate's (the navigation's frame, its bias included)
         if d.mode == "go-around":
             up = deck_z + cfg.mission.go_around_height_m
         else:
             up = deck_z + min(cfg.search_max_altitude_m, cfg.mission.recovery_altitude_m + cfg.search_widen_mps * lost)
-        # Lost (recovering, searching, or going around without an estimate): over where the
-        # two-wheel model puts the last estimate now, within the geofence around it; after
-        # the search horizon, hold over the search's last point.
-        s_path, speed, decel = _search_progress(abs(tg.v), lost, 0.9 * cfg.geofence_radius_m, cfg.search_horizon_s)
-        pred = tg.predict(s_path / abs(tg.v)) if abs(tg.v) > 1e-6 else tg
+        sgn = -1.0 if tg.v < -STOPPED_MPS else 1.0       # the direction it drives, in the filter's sign
+        b = sgn * tg.a if cfg.search_accelerates else 0.0
+        s_path, speed, accel = _search_path(max(sgn * tg.v, 0.0), b, cfg.acceleration.hold_max_s, lost,
+                                            0.9 * cfg.geofence_radius_m, cfg.search_horizon_s)
+        # along the two-wheel model's arc, parametrised by the last speed (a platform seen
+        # standing: a straight line along its heading)
+        arc = tg if abs(tg.v) > STOPPED_MPS else dataclasses.replace(tg, v=sgn, omega=0.0)
+        pred = arc.predict(s_path / abs(arc.v))
         p_ref = np.array([pred.p_W[0], pred.p_W[1], up])
         if lost >= cfg.search_horizon_s or speed <= 0.0:
             return p_ref, np.zeros(3), np.zeros(3), pred.theta
-        ratio = speed / abs(tg.v)
-        a_ff = pred.a_W * ratio ** 2 - decel * np.sign(tg.v) * pred.e_x
+        ratio = speed / abs(arc.v)
+        a_ff = pred.a_W * ratio ** 2 + accel * sgn * pred.e_x   # centripetal at the search's speed, forward
         return p_ref, pred.v_W * np.array([ratio, ratio, 0.0]), a_ff, pred.theta
 
     def log(self, d: Decision) -> None:

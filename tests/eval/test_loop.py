@@ -538,6 +538,28 @@ def test_the_nested_pad_keeps_the_target_in_view_through_stop_and_go_braking():
     assert aborts[1] == 0 and nested.touchdown is not None and nested.touchdown.success, nested.transitions
 
 
+def test_discovery_holds_its_height_so_a_platform_pulling_away_at_the_hand_over_is_tracked():
+    # Stop-and-go at 10 m/s, 5.15 s into its 8 s cycle at t = 0: the platform is pulling
+    # away at 3.7 m/s^2 from 1.9 m/s; the quadrotor starts 2 m behind and 5 m above it at
+    # its speed (the default hand-over, 22 deg off the camera's axis, whose half field along
+    # the track is 27.7 deg). Descending to the 3 m tracking height while discovering shrinks
+    # the footprint: the tag leaves the view after 0.25 s, before the 1 s of discovery, and
+    # the flight never tracks (seed 9). Holding the height until tracking keeps it in view.
+    from alight.config import replace_path
+
+    cfg = dataclasses.replace(load_scenario("default"), camera_mode="geometric", seed=9, max_time_s=4.0)
+    for key, value in (("scenario.platform.motion.profile", "stop-and-go"), ("scenario.platform.motion.speed", 10.0),
+                       ("scenario.platform.motion.cycle_offset_s", 5.15), ("scenario.tag.pad", "tagCustom48h12-2level")):
+        cfg = replace_path(cfg, key, value)
+    held, dropped = (ClosedLoop(replace_path(cfg, "discover_holds_height", h)).run() for h in (True, False))
+    modes = [[tr.to_mode for tr in r.transitions] for r in (held, dropped)]
+    assert "track" in modes[0] and "track" not in modes[1], modes
+    # while discovering, the held flight stays within 0.3 m of its start height (5.5 m above
+    # the ground); the other one has descended over 1 m by the time the tag leaves the view
+    z = [[row.z for row in r.rows if row.mode == "discover" and row.t <= 1.0] for r in (held, dropped)]
+    assert min(z[0]) > 5.5 - 0.3 and min(z[1]) < 5.5 - 1.0, (min(z[0]), min(z[1]))
+
+
 def test_the_kinematic_acceleration_follows_stop_and_go_braking_closer_than_the_window_slope():
     # Stop-and-go at 10 m/s on the nested pad, the default scenario with the geometric
     # camera, seed 0, 12 s: the acceleration the controllers get (at the last accepted
