@@ -377,6 +377,46 @@ def test_search_progress_cruises_then_brakes_to_stop_at_the_fence():
     assert _search_progress(v, 0.0, 1000.0, horizon=2.0)[1] == pytest.approx(A * 2.0)
 
 
+def test_the_search_path_holds_the_last_acceleration_then_cruises_within_the_fence():
+    from alight.eval.loop import _search_path, _search_progress
+
+    for t in (0.0, 1.0, 7.5, 30.0):   # no acceleration: the constant-speed search (its braking, signed)
+        s, v, dec = _search_progress(14.0, t, 90.0, 10.0)
+        assert _search_path(14.0, 0.0, 2.0, t, 90.0, 10.0) == pytest.approx((s, v, -dec))
+    # pulling away from 2 m/s at 3 m/s^2, held 2 s: 2 t + 1.5 t^2 at 2 + 3 t, then 8 m/s on
+    assert _search_path(2.0, 3.0, 2.0, 1.0, 1000.0) == pytest.approx((3.5, 5.0, 3.0))
+    assert _search_path(2.0, 3.0, 2.0, 5.0, 1000.0) == pytest.approx((10.0 + 8.0 * 3.0, 8.0, 0.0))
+    # braking from 6 m/s at 3 m/s^2 (held longer than it takes): stops after 2 s and 6 m, and stays
+    assert _search_path(6.0, -3.0, 5.0, 1.0, 1000.0) == pytest.approx((4.5, 3.0, -3.0))
+    for t in (2.0, 4.0, 20.0):
+        assert _search_path(6.0, -3.0, 5.0, t, 1000.0) == pytest.approx((6.0, 0.0, 0.0))
+    # within the fence and never backwards, whatever it held; at rest by the horizon
+    for u, b in ((14.0, 3.0), (2.0, 4.0), (10.0, -2.0), (0.0, 3.9)):
+        path = [_search_path(u, b, 2.0, t, 90.0, 10.0) for t in np.linspace(0.0, 12.0, 601)]
+        s = [p[0] for p in path]
+        assert max(s) <= 90.0 + 1e-9 and all(y >= x - 1e-9 for x, y in zip(s, s[1:])), (u, b)
+        assert path[-1][1] == pytest.approx(0.0, abs=1e-9)
+        # its speed is the path's slope (to the sampling's resolution)
+        slope = np.gradient(s, 0.02)
+        assert np.max(np.abs(slope[5:-5] - [p[1] for p in path][5:-5])) < 0.1, (u, b)
+
+
+def test_a_lost_platform_pulling_away_is_searched_for_with_its_acceleration_held():
+    # The last estimate: 2 m/s along +y at (10, 5), pulling away at 3 m/s^2, lost 1 s ago.
+    # The search reference is where the held acceleration puts it (2 + 1.5 = 3.5 m on, at
+    # 5 m/s, accelerating 3 m/s^2); with search_accelerates off, at the last speed (2 m on).
+    from alight.config import replace_path
+    from alight.control import TargetState
+    from alight.eval.loop import Decision
+
+    for on, (ds, v, a) in ((True, (3.5, 5.0, 3.0)), (False, (2.0, 2.0, 0.0))):
+        cl = ClosedLoop(replace_path(load_scenario("fast-geometric"), "search_accelerates", on))
+        cl.last_target = (4.0, TargetState((10.0, 5.0, 0.5), math.pi / 2, 2.0, 0.0, 0.0, 3.0))
+        p_ref, v_ref, a_ff, yaw = cl._search_reference(Decision(5.0, "recover", None, None))
+        assert p_ref[:2] == pytest.approx([10.0, 5.0 + ds], abs=1e-9) and yaw == pytest.approx(math.pi / 2)
+        assert v_ref == pytest.approx([0.0, v, 0.0], abs=1e-9) and a_ff == pytest.approx([0.0, a, 0.0], abs=1e-9)
+
+
 def test_a_body_fixed_camera_is_refused_by_the_loop_with_the_field_named():
     from alight.config import ConfigError
 
