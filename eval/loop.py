@@ -212,6 +212,11 @@ class LandConfig:
                                                     "re-acquisitions after a 4 s gap that the default makes "
                                                     "(bench/RESULTS.md 2026-12-22)")
     replan_every_s: float = param(0.5, gt=0.0, doc="re-plan period while landing [s] (warm-started SQP)")
+    replan_stop_s: float = param(0.5, ge=0.0, le=30.0,
+                                 doc="[s] no re-plan within this long of the plan's end: a re-plan over the last "
+                                     "fraction of a second must meet the fixed end state in that time, and its "
+                                     "corrections swing the attitude (the PID on the target-relative plan "
+                                     "holds the rest)")
     search_horizon_s: float = param(10.0, ge=0.0, doc="when the target is lost, search over where the two-wheel model "
                                                       "puts its last estimate for this long [s] (chosen; the paper "
                                                       "only climbs)")
@@ -810,7 +815,7 @@ class ClosedLoop:
                                               gear_height=cfg.touchdown.gear_height)
             else:  # keep tracking (hovering over the target) and try again next tick
                 self.events.append(LoopEvent(t, "plan failed, tracking instead", plan.reason))
-        elif t - self.last_plan_t >= cfg.replan_every_s and t < self.plan.t_end - cfg.replan_every_s:
+        elif t - self.last_plan_t >= cfg.replan_every_s and t < self.plan.t_end - cfg.replan_stop_s:
             req = landing_request(t, q.p_W, q.v_W, target, cfg.landing, self.planner.cfg, horizon=self.plan.t_end - t)
             new = self.planner.replan(req, self.plan)
             self.plans.append(new)

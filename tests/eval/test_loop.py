@@ -417,6 +417,24 @@ def test_a_lost_platform_pulling_away_is_searched_for_with_its_acceleration_held
         assert v_ref == pytest.approx([0.0, v, 0.0], abs=1e-9) and a_ff == pytest.approx([0.0, a, 0.0], abs=1e-9)
 
 
+def test_no_re_plan_within_replan_stop_s_of_the_plans_end():
+    # The geometric default landing re-plans every 0.5 s; none may start within
+    # replan_stop_s of the end of the plan it replaces (each plan starts at its t[0]).
+    from alight.config import replace_path
+
+    for stop in (0.5, 1.5):
+        res = ClosedLoop(replace_path(load_scenario("fast-geometric"), "replan_stop_s", stop)).run()
+        assert res.touchdown is not None and res.touchdown.success
+        plans = [p for p in res.plans if p.success]
+        starts = [float(p.t[0]) for p in plans]
+        assert len(plans) >= 2, stop
+        for prev, new in zip(plans, plans[1:]):
+            assert float(new.t[0]) < prev.t_end - stop + 1e-9, (stop, starts)
+        if stop == 1.5:
+            assert len(plans) < n_default, (len(plans), n_default)
+        n_default = len(plans)
+
+
 def test_a_body_fixed_camera_is_refused_by_the_loop_with_the_field_named():
     from alight.config import ConfigError
 
