@@ -38,13 +38,11 @@ import numpy as np
 
 from ..config import configclass, param
 from .command import AttitudeCommand
-from .pid import HorizontalGains, PositionController, PositionControllerConfig, TargetState
+from .pid import PositionController, PositionControllerConfig, TargetState
 from .planner import LandingFrame, Plan, PlannerConfig, PlanRequest, PlanSample, horizon_for, plan_sample
 
 __all__ = [
     "LandingConfig",
-    "LandingHorizontalGains",
-    "LandingPositionConfig",
     "LandingReference",
     "landing_frame",
     "landing_request",
@@ -54,36 +52,10 @@ __all__ = [
 
 
 @configclass
-class LandingHorizontalGains(HorizontalGains):
-    """The landing's horizontal position PID: twice the tracker's bandwidth. ``kp = 6, kd =
-    4.5, ki = 2`` puts the poles of ``s^3 + kd s^2 + kp s + ki`` at -2, -2 and -0.5 rad/s
-    (the tracker's: a triple pole at -1), still a fifth of the attitude's 10 rad/s. A
-    feed-forward that misses the deck's acceleration by ``da`` leaves ``da / kp`` of
-    position error until the integral catches up: the kinematic filter's lag of ~0.6-0.9
-    m/s^2 behind a stop-and-go platform's braking was 0.2-0.3 m at touchdown with kp = 3.
-    Chosen from the geometric speed envelope, 50 seeds a cell (bench/RESULTS.md,
-    2026-12-22): against kp = 3 the median touchdown offset fell from 4.9 to 2.3 cm at 14
-    m/s, 10.8 to 7.3 cm in a 5 m/s crosswind, 13.2 to 7.7 cm in a headwind, 15.8 to 11.6
-    cm at stop-and-go 10 m/s, at the same success; kp = 9 (poles near -3) tipped more
-    vehicles over on the circle."""
-
-    kp: float = param(6.0, ge=0.0, doc="[1/s^2] proportional gain (class doc)")
-    ki: float = param(2.0, ge=0.0, doc="[1/s^3] integral gain (class doc)")
-    kd: float = param(4.5, ge=0.0, doc="[1/s] derivative gain (class doc)")
-
-
-@configclass
-class LandingPositionConfig(PositionControllerConfig):
-    """The landing's position controller: the tracker's, with the stiffer horizontal gains."""
-
-    xy: LandingHorizontalGains = field(default_factory=LandingHorizontalGains)
-
-
-@configclass
 class LandingConfig:
     """Landing-controller settings (chosen here; the paper gives no numbers)."""
 
-    position: LandingPositionConfig = field(default_factory=LandingPositionConfig)
+    position: PositionControllerConfig = field(default_factory=PositionControllerConfig)
     max_tilt_deg: float = param(35.0, gt=0.0, lt=90.0,
                                 doc="[deg] tilt limit while landing: the plan's pitch bound (the M100's 35 deg), "
                                     "so the feed-forward is never cut")
