@@ -206,9 +206,10 @@ class LandConfig:
                                                     "than the height the quadrotor had at its first estimate (at "
                                                     "most the recovery altitude; descend to the tracking height "
                                                     "once tracking): a platform that pulls away at the hand-over "
-                                                    "stays in the shrinking footprint. Off by default: geometric "
-                                                    "stop-and-go at 10 m/s landed 44 of 50 with it, 42 without, but "
-                                                    "the higher discovery's noisier yaw rate lost 2 of 12 circle "
+                                                    "stays in the shrinking footprint. Off by default: stop-and-go at "
+                                                    "10 m/s (with the landing's kp 6) landed 44 of 50 with it, 42 "
+                                                    "without (geometric), 38 and 36 (rendered), but the higher "
+                                                    "discovery's noisier yaw rate lost 2 of 12 circle "
                                                     "re-acquisitions after a 4 s gap that the default makes "
                                                     "(bench/RESULTS.md 2026-12-22)")
     replan_every_s: float = param(0.5, gt=0.0, doc="re-plan period while landing [s] (warm-started SQP)")
