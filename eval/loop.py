@@ -197,11 +197,14 @@ class LandConfig:
     start_offset: tuple[float, float, float] = param((-2.0, 0.0, 5.0), doc="quadrotor start relative to the tag in P [m] (behind, left, above); "
                                                      "the down-looking camera must see the tag from here")
     track_offset: tuple[float, float, float] = param((-0.5, 0.0, 3.0), doc="tracking set-point relative to the tag in P [m]")
-    search_accelerates: bool = param(True, doc="a search (and a go-around without an estimate) follows the last "
-                                                "estimate's forward acceleration held for acceleration.hold_max_s, "
-                                                "as the blind descent does, then the speed reached (False: at the "
-                                                "last speed, as before): a platform lost while pulling away at "
-                                                "0.4 g is searched for where it went (bench/RESULTS.md 2026-12-22)")
+    search_accelerates: bool = param(False, doc="a search (and a go-around without an estimate) follows the last "
+                                                 "estimate's forward acceleration held for acceleration.hold_max_s, "
+                                                 "as the blind descent does, then the speed reached (False: at the "
+                                                 "last speed): a platform lost while pulling away is searched for "
+                                                 "where it went. Off by default: neutral on the stop-and-go cell "
+                                                 "(43 -> 42 of 50, geometric), and a glimpse's noisy acceleration "
+                                                 "moved the fast scenario's discovery (0.116 -> 0.154 m at "
+                                                 "touchdown; bench/RESULTS.md 2026-12-22)")
     discover_holds_height: bool = param(False, doc="while discovering, follow the target estimate at no lower "
                                                     "than the height the quadrotor had at its first estimate (at "
                                                     "most the recovery altitude; descend to the tracking height "
