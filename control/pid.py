@@ -175,6 +175,12 @@ class TargetState:
         return TargetState((ps.x, ps.y, deck_height), float(ps.theta), float(ps.v), float(ps.omega), 0.0, float(a))
 
     @property
+    def drive_sign(self) -> float:
+        """The direction it drives, in the filter's sign of ``v``: -1 only when clearly
+        reversing (below -STOPPED_MPS; nearer 0 the sign is noise and the heading's forward)."""
+        return -1.0 if self.v < -STOPPED_MPS else 1.0
+
+    @property
     def e_x(self) -> np.ndarray:
         """Heading unit vector (3,) in W."""
         return np.array([math.cos(self.theta), math.sin(self.theta), 0.0])
@@ -219,7 +225,7 @@ class TargetState:
         if a == 0.0 or tau == 0.0:
             return self
         h = min(tau, max(0.0, float(hold_s)))
-        sgn = -1.0 if v < -STOPPED_MPS else 1.0     # the direction it drives, in the filter's sign
+        sgn = self.drive_sign
         u, b = max(sgn * v, 0.0), sgn * a            # speed and acceleration along it
         t_stop = -u / b if b < 0.0 else math.inf
         if h >= t_stop:

@@ -341,7 +341,8 @@ def expand(cfg: CampaignConfig, source) -> list[Trial]:
             for j in range(n_seeds):
                 seed = cfg.first_seed + j
                 values = [*zip(axes, cell), *(((a, w), per_seed_value(cfg, a, seed)) for a, w in drawn)]
-                land = dataclasses.replace(fixed or _trial_config(pbase, values, cfg, source), seed=seed)
+                trial = fixed if fixed is not None else _trial_config(pbase, values, cfg, source)
+                land = dataclasses.replace(trial, seed=seed)
                 values = tuple((a.column, _cell_value(v)) for (a, _), v in values)
                 key = trial_key(land, cfg)
                 if key in seen:

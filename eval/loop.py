@@ -885,7 +885,7 @@ class ClosedLoop:
             up = deck_z + cfg.mission.go_around_height_m
         else:
             up = deck_z + min(cfg.search_max_altitude_m, cfg.mission.recovery_altitude_m + cfg.search_widen_mps * lost)
-        sgn = -1.0 if tg.v < -STOPPED_MPS else 1.0       # the direction it drives, in the filter's sign
+        sgn = tg.drive_sign
         b = sgn * tg.a if cfg.search_accelerates else 0.0
         s_path, speed, accel = _search_path(max(sgn * tg.v, 0.0), b, cfg.acceleration.hold_max_s, lost,
                                             0.9 * cfg.geofence_radius_m, cfg.search_horizon_s)
