@@ -60,6 +60,10 @@ Filter (:class:`TargetEKF`)
     measurements before that, consistent with each other (the initialisation's gap
     and speed checks), mean the start was wrong (a false detection among its two) and
     restart it from them, instead of gating the true track until the lost timeout.
+    A confirmed filter restarts the same way after ``restart_gated`` gated measurements
+    in a row (from the first and the last of them): while a platform stands still its
+    heading is unobservable and drifts with the yaw-rate noise, and when it pulls away
+    again the estimate's direction is wrong and every measurement is gated.
     :meth:`TargetEKF.estimate_at` reads the buffered history at a past time (e.g. a
     delayed measurement's posterior at its capture time). :meth:`TargetEKF.predict_to`
     only queues its time; the queued steps run, exactly as if each had run at once,
@@ -198,6 +202,13 @@ class EKFConfig:
     init_confirm: bool = param(True, doc="a start is tentative until its first accepted update: two mutually "
                                         "consistent gated measurements before it restart the filter from them "
                                         "(module doc); False: the start is final")
+    restart_gated: int = param(4, ge=0, le=1000,
+                               doc="this many gated measurements in a row, the first and last consistent "
+                                   "with each other (the initialisation's checks), restart a confirmed "
+                                   "filter from those two instead of gating the track until the lost "
+                                   "timeout (module doc: a stopped platform's heading is unobservable, "
+                                   "and the estimate that drifted while it stood gates it as it pulls "
+                                   "away); 0: never (before 2026-12-22)")
     backend: str = param("python", choices=("python", "numba"),
                          doc="how the filter's kernels (estimation.kernels) run: 'python', the default, "
                              "interpreted (no numba import, no compile; ~13 us per 200 Hz tick); "
@@ -566,6 +577,7 @@ class TargetEKF:
         self._pending: _Meas | None = None
         self._tentative = False             # started, no accepted update yet (init_confirm)
         self._challenger: _Meas | None = None   # a gated measurement while tentative
+        self._gated_run: list[_Meas] = []       # gated measurements in a row (restart_gated)
         self._resets_seen = 0
         self._last_reason: str | None = None
 
@@ -657,6 +669,7 @@ class TargetEKF:
         self._resets_seen = int(meta[kn.RESETS])
         self._pending = None
         self._tentative, self._challenger = False, None
+        self._gated_run = []
         self._last_reason = reason
 
     def predict_to(self, t: float) -> None:
@@ -711,6 +724,8 @@ class TargetEKF:
         if code == kn.OK:                 # the 20 Hz path: every tick ran, no reset, applied
             del self._ticks[:]
             self._tentative = False
+            if self._gated_run:
+                self._gated_run = []
             return _result("updated", "applied", tc, nis)
         return self._update_slow(code, nis, k, _Meas(tc, z, R), zk, Rk)
 
@@ -729,13 +744,15 @@ class TargetEKF:
         self._note_resets()
         code &= ~kn.RESET_FLAG
         if code == kn.OK:
-            self._tentative = False
+            self._tentative, self._gated_run = False, []
             return _result("updated", "applied", tc, nis)
         if code == kn.NOT_INIT:
             return self._init_step(m)
         if code == kn.GATED:
             if self._tentative and self.config.init_confirm:
                 return self._challenge(m, nis)
+            if self.config.restart_gated:
+                return self._gated_in_a_row(m, nis)
             return _result("gated", _gated_reason(nis, self._gate), tc, nis)
         if code == kn.TOO_OLD:
             t0 = float(self._ring[int(self._meta[kn.HEAD]) * kn.ROW_LEN])
@@ -809,6 +826,22 @@ class TargetEKF:
             self._pending = c
             return self._init_step(m)
         return _result("gated", _gated_reason(nis, self._gate) + " (start not yet confirmed)", m.t, nis)
+
+    def _gated_in_a_row(self, m: _Meas, nis: float) -> UpdateResult:
+        """A gated measurement of a confirmed filter: ``restart_gated`` of them in a row,
+        the first and the last consistent, restart the filter from those two."""
+        run = self._gated_run
+        run.append(m)
+        n = self.config.restart_gated
+        if len(run) >= n:
+            del run[:-n]
+            a = min(run, key=lambda x: x.t)
+            if a is not m and a.t < m.t and self._pair_problem(a, m) is None:
+                self.reset(f"{n} measurements in a row gated (t={a.t!r} to {m.t!r} s), consistent with each "
+                           "other: restarted from them")
+                self._pending = a
+                return self._init_step(m)
+        return _result("gated", _gated_reason(nis, self._gate), m.t, nis)
 
     def _pair_problem(self, a: _Meas, b: _Meas) -> str | None:
         """Why measurements ``a`` and then ``b`` (``a.t <= b.t``) cannot start the filter

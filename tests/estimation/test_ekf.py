@@ -467,7 +467,9 @@ def test_initialisation_drops_inconsistent_pairs():
 def test_a_false_start_is_restarted_by_two_consistent_gated_measurements(confirm):
     # A 5 m/s target along x. The first measurement is a false detection 1 m to the
     # side, the second true: the implied 20 m/s passes the initialisation's 30 m/s check.
-    f = TargetEKF(from_dict(E.EKFConfig, {"init_confirm": confirm}))
+    # (restart_gated off: with init_confirm off the start is final, and that rule would
+    # restart it after 4 gated ones; tested below)
+    f = TargetEKF(from_dict(E.EKFConfig, {"init_confirm": confirm, "restart_gated": 0}))
     truth = lambda t: np.array([5.0 * t, 0.0, 0.5])   # noqa: E731
     assert f.update(0.0, truth(0.0) + [0.0, 1.0, 0.0]).status == "pending"
     assert f.update(0.05, truth(0.05)).status == "initialised"
@@ -484,6 +486,36 @@ def test_a_false_start_is_restarted_by_two_consistent_gated_measurements(confirm
         assert est.v == pytest.approx(5.0, abs=1e-6)
     else:         # the false start gates the true track
         assert "gated" in statuses and f.n_resets == 0
+
+
+@pytest.mark.parametrize("n", [0, 4])
+def test_a_diverged_estimate_is_restarted_after_gated_measurements_in_a_row(n):
+    """A platform that stood still with its heading estimated sideways (confirmed by
+    updates while it stood) pulls away at 2.4 m/s^2 along +x: the estimate gates it. With
+    restart_gated = 4 the filter restarts from the first and the fourth gated measurement
+    and then follows (heading forward); with 0 it gates until the lost timeout resets it."""
+    f = TargetEKF(from_dict(E.EKFConfig, {"restart_gated": n}))
+    R = np.eye(3) * 0.01 ** 2                 # 1 cm: the geometric camera's class
+    f.update(0.0, [0.0, 0.0, 0.5], R)
+    f.update(0.05, [0.0, 0.05, 0.5], R)       # 5 cm of noise read as 1 m/s sideways
+    assert f.estimate().theta == pytest.approx(math.pi / 2)
+    truth = lambda t: np.array([0.5 * 2.4 * max(t - 0.6, 0.0) ** 2, 0.0, 0.5])   # noqa: E731
+    statuses = []
+    for k in range(2, 40):
+        t = 0.05 * k
+        f.predict_to(t)
+        statuses.append(f.update(t, truth(t), R).status)
+    first_gated = statuses.index("gated")
+    if n:
+        assert statuses[first_gated:first_gated + 4] == ["gated"] * 3 + ["initialised"]
+        assert f.n_resets == 1 and "4 measurements in a row gated" in f.last_reset_reason
+        assert statuses[-10:] == ["updated"] * 10
+        est = f.estimate()
+        t = 0.05 * 39
+        assert math.cos(est.theta) * est.v == pytest.approx(2.4 * (t - 0.6), abs=0.3)   # forward, at speed
+        np.testing.assert_allclose(est.p_W, truth(t), atol=0.05)
+    else:
+        assert statuses.count("gated") >= 15 and "initialised" not in statuses[first_gated:first_gated + 15]
 
 
 def test_a_confirmed_start_gates_a_later_outlier_as_before():
