@@ -23,7 +23,11 @@ Modes
                   ``max_landing_attempts`` landings the mission keeps tracking and
                   lands no more (``attempts`` counts them).
     ``recover``   climb to ``recovery_altitude_m`` above the (last known) deck, then
-                  search again (``discover``).
+                  search again (``discover``); with ``recover_on_sight`` a detection
+                  now and an estimate (the filter has restarted on the tag) end it
+                  at once (``discover``, whose timer asks for 1 s of them before
+                  tracking): a climb over the old estimate while the camera sees the
+                  platform again let it drive away.
     ``touchdown`` contact reported (terminal; success or failure is the plant's
                   classification).
 
@@ -91,6 +95,9 @@ class MissionConfig:
     recovery_altitude_m: float = param(6.0, gt=0.0, le=200.0,
                                        doc="[m] climb to this height above the deck to search again (chosen)")
     altitude_tol_m: float = param(0.3, gt=0.0, doc="[m] recovery altitude counts as reached within this")
+    recover_on_sight: bool = param(True, doc="a detection with an estimate during recover goes to discover at "
+                                             "once (module doc; False: only at the recovery altitude, as "
+                                             "before 2026-12-22)")
 
     def __post_init__(self):
         _check_timers(self)
@@ -184,6 +191,8 @@ def mission_step(state: MissionState, inp: MissionInput,
             return _enter(s, "recover", t), f"target estimate dropped in {mode}"
         return {"track": _track_step, "land": _land_step, "go-around": _go_around_step}[mode](s, inp, cfg, unseen)
     # recover
+    if cfg.recover_on_sight and inp.has_detection and inp.estimate_ok:
+        return _enter(s, "discover", t), "target seen with an estimate while recovering, discovering"
     if math.isfinite(inp.altitude) and inp.altitude >= cfg.recovery_altitude_m - cfg.altitude_tol_m:
         return _enter(s, "discover", t), (f"recovery altitude reached ({inp.altitude:.2f} m >= "
                                           f"{cfg.recovery_altitude_m - cfg.altitude_tol_m:.2f} m), searching")

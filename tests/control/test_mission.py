@@ -49,7 +49,7 @@ def test_track_then_land_after_five_seconds_with_small_error():
 
 
 def test_lost_target_recovers_climbs_and_searches_again():
-    m = Mission(CFG)
+    m = Mission(replace(CFG, recover_on_sight=False))   # the climb's own rule (on sight: below)
     feed(m, 0.0, 1.0)
     feed(m, 1.05, 3.0, position_error=0.1)
     assert feed(m, 3.05, 4.0, has_detection=False, altitude=2.0) == "track"   # 1.0 s: not yet lost
@@ -59,6 +59,20 @@ def test_lost_target_recovers_climbs_and_searches_again():
     assert feed(m, 6.05, 6.05, has_detection=True, altitude=5.8) == "discover"
     assert "recovery altitude" in m.log[-1].reason
     assert feed(m, 6.1, 7.2) == "track"               # seen since 4.15: the run carries on
+
+
+def test_recover_ends_on_sight_of_the_tag_with_an_estimate():
+    m = Mission(CFG)
+    feed(m, 0.0, 1.0)
+    feed(m, 1.05, 3.0, position_error=0.1)
+    assert feed(m, 3.05, 4.1, has_detection=False, altitude=2.0) == "recover"
+    # seen again, but the filter has not restarted yet: still recovering (climbing)
+    assert feed(m, 4.15, 4.2, has_detection=True, estimate_ok=False, altitude=2.5) == "recover"
+    assert feed(m, 4.25, 4.25, has_detection=True, altitude=2.6) == "discover"   # long below 5.7 m
+    assert m.log[-1].reason.startswith("target seen with an estimate while recovering")
+    # discovery still asks for its second of detections (the run began at 4.15)
+    assert feed(m, 4.3, 5.1, altitude=2.6) == "discover"
+    assert feed(m, 5.15, 5.15, altitude=2.6) == "track"
 
 
 def test_landing_aborts_on_large_error_and_lost_target():
