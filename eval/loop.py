@@ -60,6 +60,7 @@ from ..config import ConfigError, configclass, param
 from ..control import (AttitudeCommand, LandingConfig, LandingController, Mission, MissionConfig, MissionInput,
                        Planner, PlannerConfig, PositionController, PositionControllerConfig, TargetState,
                        landing_request)
+from ..control.gimbal import look_command
 from ..control.mission import Transition
 from ..control.pid import STOPPED_MPS
 from ..control.planner import Plan
@@ -316,7 +317,8 @@ class LogRow:
     the flight software's target estimate (NaN before there is one) and its error [m], its
     own-state (navigation) estimate ``nav_*``, the target estimate's NEES (7-state and
     3-D position, in the navigation frame; NaN without an EKF estimate), the navigation's
-    reported position std ``nav_sigma_*`` [m] and ``gnss_ok`` (0 during a GNSS outage)."""
+    reported position std ``nav_sigma_*`` [m], ``gnss_ok`` (0 during a GNSS outage) and the
+    gimbal's true look angle ``gimbal_look_deg`` [deg] (positive forward; 0 for a nadir gimbal)."""
 
     t: float
     mode: str
@@ -356,6 +358,7 @@ class LogRow:
     nav_sigma_y: float = math.nan
     nav_sigma_z: float = math.nan
     gnss_ok: int = 1
+    gimbal_look_deg: float = 0.0
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -443,19 +446,20 @@ class RecentTruth:
         self.cfg = cfg
         self._steps = collections.deque(maxlen=int(math.ceil(horizon_s * cfg.rates.physics_hz)) + 2)
 
-    def push(self, t: float, ps: _motion.PlatformState, q: _plant.QuadState) -> None:
-        self._steps.append((t, ps, q))
+    def push(self, t: float, ps: _motion.PlatformState, q: _plant.QuadState, look: float = 0.0) -> None:
+        """One physics step's truth (``look``: the gimbal's look angle [rad], held over the step)."""
+        self._steps.append((t, ps, q, look))
 
     def states_at(self, times) -> list[WorldState]:
         cfg, steps = self.cfg, self._steps
         out = []
         for tau in np.asarray(times, dtype=float):
-            t_k, ps, q = next((s for s in reversed(steps) if s[0] <= tau + 1e-12), steps[0])
+            t_k, ps, q, look = next((s for s in reversed(steps) if s[0] <= tau + 1e-12), steps[0])
             dt = max(float(tau) - t_k, 0.0)
             if dt > 0.0:
                 ps = _motion.advance(cfg.scenario.platform.motion, ps, dt, substep=dt)
                 q = dataclasses.replace(q, t=t_k + dt, p_W=q.p_W + q.v_W * dt)
-            out.append(world_state(cfg, t_k + dt, ps, q))
+            out.append(world_state(cfg, t_k + dt, ps, q, gimbal=_plant.gimbal_state(q.R_WB, cfg.gimbal, look)))
         return out
 
 
@@ -569,6 +573,8 @@ class ClosedLoop:
         self.det_since_ctrl = False     # a measurement arrived since the last control tick
         self.last_target: tuple[float, TargetState] | None = None   # for the search when lost
         self.discover_height: float | None = None   # the height a discovery holds (discover_holds_height)
+        self.look = 0.0        # the gimbal's look angle [rad] (truth: the plant's; gimbal.pointing)
+        self.look_cmd = 0.0    # the flight software's look command [rad]
         self._seed: tuple[float, TargetState] | None = None          # its cache (_search_seed)
         self.touchdown: _contact.Touchdown | None = None
         self.status = "timeout"
@@ -592,9 +598,9 @@ class ClosedLoop:
     def tick(self) -> bool:
         """One physics step through the named steps; False once the flight has ended."""
         t = self.t
-        gimbal = _plant.gimbal_state(self.q.R_WB, self.cfg.gimbal)
+        gimbal = _plant.gimbal_state(self.q.R_WB, self.cfg.gimbal, self.look)
         if self.recent is not None:
-            self.recent.push(t, self.ps, self.q)
+            self.recent.push(t, self.ps, self.q, self.look)
         own = self.own = self.nav.measure(self.q, gimbal.level_roll, gimbal.level_pitch)
         self.poses.push(t, own.p_W, own.R_WB, GimbalAngles(own.gimbal_roll, own.gimbal_pitch))
         if self.link is not None and self.link.due(t):
@@ -837,12 +843,16 @@ class ClosedLoop:
         if d.mode == "land" and self.land is not None and d.target is not None:
             cmd, _, e = self.land.update(d.t, dt_c, q.p_W, q.v_W, d.target)
             self.err = float(np.linalg.norm(e))
+            self.look_cmd = look_command(q.p_W, q.yaw, d.target.p_W, self.cfg.gimbal)
             return cmd
         if d.mode != "land" and self.land is not None:
             self.tracker.preload(self.land.integral_accel())   # the disturbance it learnt, handed back
             self.land = None  # a go-around or recovery re-plans from scratch next time
         p_ref, v_ref, a_ff, yaw = self._tracking_reference(d)
         cmd, _ = self.tracker.update(dt_c, q.p_W, q.v_W, p_ref, v_ref, a_ff, yaw=yaw)
+        # the gimbal at the estimate, else at the search's prediction (p_ref is over it)
+        aim = d.target.p_W if d.target is not None else (p_ref[0], p_ref[1], self.last_target[1].p_W[2])
+        self.look_cmd = look_command(q.p_W, q.yaw, aim, self.cfg.gimbal)
         self.err = float(np.linalg.norm(p_ref - q.p_W)) if d.target is not None else math.nan
         return cmd
 
@@ -910,7 +920,7 @@ class ClosedLoop:
                                 float(np.linalg.norm(q.p_W - [ps.x, ps.y, self.tag_z])), self.err, *e,
                                 own.p_W[0], own.p_W[1], own.p_W[2], own.v_W[0], own.v_W[1], own.v_W[2],
                                 own.rpy[0], own.rpy[1], own.rpy[2], *self._nees(est),
-                                *self._nav_sigma(own), int(own.gnss_ok)))
+                                *self._nav_sigma(own), int(own.gnss_ok), math.degrees(self.look)))
 
     @staticmethod
     def _nav_sigma(own: NavState) -> tuple[float, float, float]:
@@ -951,6 +961,8 @@ class ClosedLoop:
         if self.gusts is not None:   # discrete gusts, at the middle of the held step
             wind_W = wind_W + self.gusts.velocity_W(self.t + 0.5 * self.dt)
         self.q = _plant.step(self.q, self.cmd, self.dt, self.cfg.plant, wind_W)
+        if self.cfg.gimbal.pointing != "nadir":
+            self.look = _plant.slew_look(self.look, self.look_cmd, self.cfg.gimbal, self.dt)
         self.ps = _motion.advance(self.cfg.scenario.platform.motion, self.ps, self.dt, substep=self.dt)  # exact arcs
         self.step_index += 1
 

@@ -90,6 +90,7 @@ __all__ = [
     "gust_step",
     "Wind",
     "gimbal_state",
+    "slew_look",
     "camera_pose",
 ]
 
@@ -219,10 +220,33 @@ class WindConfig:
 
 @configclass
 class GimbalConfig:
-    """Two-axis stabilising gimbal: joint limits relative to the body."""
+    """Two-axis stabilising gimbal: joint limits relative to the body, and where it points.
+
+    ``pointing = "nadir"`` (the default, the paper's) keeps the optical axis vertical.
+    ``"target"`` leans it forward or back along the heading, towards where the flight
+    software believes the platform is (its estimate, or the search's prediction when
+    lost; nadir before it has ever seen one), so that a platform that pulls away stays
+    in the view: the look angle (truth: the plant's) slews at ``slew_dps`` towards the
+    command, limited to ``look_max_deg`` from nadir and by the pitch joint's limit (the
+    default +-30 deg less the body's pitch: raise ``pitch_limit_deg`` with pointing; a
+    joint at its limit leaves the camera where it is, reported), and the gimbal reports
+    it through its encoders like the stabilisation angles (the measurement chain reads
+    it). Pitch only: a DJI Zenmuse X3 (the M100's camera) points
+    in pitch and pan, its roll only stabilises; the quadrotor's yaw follows the target's
+    heading, so pitch covers the along-track gap."""
 
     roll_limit_deg: float = param(30.0, ge=0.0, le=180.0, doc="[deg] |joint roll| limit (chosen: +-30 deg)")
-    pitch_limit_deg: float = param(30.0, ge=0.0, le=180.0, doc="[deg] |joint pitch| limit (chosen: +-30 deg)")
+    pitch_limit_deg: float = param(30.0, ge=0.0, le=180.0,
+                                   doc="[deg] |joint pitch| limit (chosen: +-30 deg; a Zenmuse X3 pitches "
+                                       "+30 to -90 deg from the horizon: raise it with pointing)")
+    pointing: str = param("nadir", choices=("nadir", "target"),
+                          doc="nadir: the optical axis held vertical (the paper's); target: leaned along the "
+                              "heading towards the target estimate (class doc)")
+    look_max_deg: float = param(45.0, ge=0.0, le=89.0,
+                                doc="[deg] pointing = target: the most the optical axis leans from nadir (chosen)")
+    slew_dps: float = param(120.0, gt=0.0, le=3600.0,
+                            doc="[deg/s] pointing = target: the look angle's slew rate (Zenmuse X3: 120 deg/s "
+                                "at most)")
 
 
 # --------------------------------------------------------------------------- state / command
@@ -459,10 +483,10 @@ class Wind:
 @dataclass(frozen=True, eq=False)
 class GimbalState:
     """Gimbal joint angles [rad] relative to the body (``R_BG = Rx(joint_roll)
-    Ry(joint_pitch)``, zero at zero body tilt), whether a joint is at its limit,
-    ``R_BG`` (3, 3), and the camera link's residual attitude relative to BP as
-    (``level_roll``, ``level_pitch``) [rad] in :mod:`alight.estimation.chain`'s
-    convention: exact for the optical axis (``R_BPG e_z``), zero while unsaturated."""
+    Ry(joint_pitch)``, zero at zero body tilt and look), whether a joint is at its limit,
+    ``R_BG`` (3, 3), and the camera link's attitude relative to BP as (``level_roll``,
+    ``level_pitch``) [rad] in :mod:`alight.estimation.chain`'s convention: exact for the
+    optical axis (``R_BPG e_z``); (0, -look) while unsaturated (zero for a nadir gimbal)."""
 
     joint_roll: float
     joint_pitch: float
@@ -472,21 +496,32 @@ class GimbalState:
     level_pitch: float
 
 
-def gimbal_state(R_WB: np.ndarray, cfg: GimbalConfig = GimbalConfig()) -> GimbalState:
-    """Joint angles that keep the camera level for body attitude ``R_WB`` (3, 3), within limits."""
+def gimbal_state(R_WB: np.ndarray, cfg: GimbalConfig = GimbalConfig(), look: float = 0.0) -> GimbalState:
+    """Joint angles that keep the camera level for body attitude ``R_WB`` (3, 3), its optical
+    axis leaned ``look`` [rad] forward along the heading (positive: towards +x of BP; the
+    chain's ``level_pitch = -look``), within the joints' limits."""
     r, p, y = frames.R_to_rpy(R_WB)
     lr, lp = math.radians(cfg.roll_limit_deg), math.radians(cfg.pitch_limit_deg)
     jr = min(max(-r, -lr), lr)
-    jp = min(max(-p, -lp), lp)
-    sat = abs(jr + r) > 1e-12 or abs(jp + p) > 1e-12
+    jp = min(max(-p - look, -lp), lp)
+    sat = abs(jr + r) > 1e-12 or abs(jp + p + look) > 1e-12
     R_BG = frames.rot_x(jr) @ frames.rot_y(jp)
     if sat:
         R_BPG = frames.rot_z(-y) @ np.asarray(R_WB, dtype=float) @ R_BG
         z = R_BPG[:, 2]
         level_roll, level_pitch = -math.asin(max(-1.0, min(1.0, z[1]))), math.atan2(z[0], z[2])
     else:
-        level_roll = level_pitch = 0.0
+        level_roll, level_pitch = 0.0, (-look if look != 0.0 else 0.0)
     return GimbalState(jr, jp, sat, R_BG, level_roll, level_pitch)
+
+
+def slew_look(look: float, command: float, cfg: GimbalConfig, dt: float) -> float:
+    """The look angle [rad] after ``dt`` [s] slewing from ``look`` towards ``command`` at
+    ``cfg.slew_dps``, the command first limited to ``cfg.look_max_deg``."""
+    m = math.radians(cfg.look_max_deg)
+    c = min(max(command, -m), m)
+    step = math.radians(cfg.slew_dps) * dt
+    return look + min(max(c - look, -step), step)
 
 
 def camera_pose(T_WB: np.ndarray, gimbal: GimbalState, mount: _quad.CameraMountConfig) -> np.ndarray:

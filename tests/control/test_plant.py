@@ -20,6 +20,7 @@ from alight.scenes.plant import (
     gimbal_state,
     gust_step,
     limit_tilt,
+    slew_look,
     step,
 )
 from alight.scenes.quadrotor import CameraMountConfig
@@ -174,6 +175,42 @@ def test_gimbal_saturates_and_reports_the_residual_tilt():
     from alight.estimation.chain import GimbalAngles, R_BPG_from_angles
     R_chain = R_BPG_from_angles(GimbalAngles(g.level_roll, g.level_pitch))
     np.testing.assert_allclose(R_chain[:, 2], (R_WB @ g.R_BG)[:, 2], atol=1e-12)
+
+
+def test_pointing_gimbal_leans_the_optical_axis_along_the_heading_for_any_attitude():
+    """The look angle leans the optical axis forward along the heading (not the body's
+    tilt), the chain's angles reproduce the camera's pose, and a joint limit caps it."""
+    from alight.estimation.chain import GimbalAngles, GimbalMount, T_WC_from
+    from alight.frames import make_T
+    from alight.scenes.quadrotor import R_GC
+    mount = CameraMountConfig()
+    cfg = GimbalConfig(pointing="target", pitch_limit_deg=90.0)
+    look = math.radians(30.0)
+    for rpy in [(0.0, 0.0, 0.7), (0.1, -0.2, 0.7), (0.05, 0.3, -1.0)]:
+        R_WB = rpy_to_R(*rpy)
+        g = gimbal_state(R_WB, cfg, look)
+        assert not g.saturated and g.level_roll == 0.0 and g.level_pitch == pytest.approx(-look, abs=1e-12)
+        T_WC = camera_pose(make_T(R_WB, [0, 0, 5]), g, mount)
+        heading = np.array([math.cos(rpy[2]), math.sin(rpy[2]), 0.0])
+        axis = T_WC[:3, 2]
+        np.testing.assert_allclose(axis, math.sin(look) * heading - [0, 0, math.cos(look)], atol=1e-12)
+        chain = T_WC_from(GimbalMount(R_GC=R_GC(mount), p_GC=np.zeros(3), p_BPG=np.asarray(mount.p_BG)),
+                          GimbalAngles(g.level_roll, g.level_pitch), np.array([0.0, 0.0, 5.0]), rpy[2])
+        np.testing.assert_allclose(chain[:3, :3], T_WC[:3, :3], atol=1e-12)
+    # the default +-30 deg pitch joint with the body pitched 10 deg: only 20 deg of look
+    g = gimbal_state(rpy_to_R(0.0, math.radians(10.0), 0.0), GimbalConfig(pointing="target"), look)
+    assert g.saturated and g.level_pitch == pytest.approx(-math.radians(20.0), abs=1e-12)
+
+
+def test_slew_look_is_rate_and_angle_limited():
+    cfg = GimbalConfig(pointing="target", pitch_limit_deg=90.0, look_max_deg=40.0, slew_dps=100.0)
+    a, n = 0.0, 0
+    while a < math.radians(40.0) - 1e-12:
+        a = slew_look(a, math.radians(80.0), cfg, 0.005)   # asked for more than the limit
+        n += 1
+    assert a == pytest.approx(math.radians(40.0), abs=1e-12) and n == 80     # 40 deg at 100 deg/s: 0.4 s
+    assert slew_look(a, math.radians(80.0), cfg, 0.005) == pytest.approx(a, abs=1e-15)  # held at the limit
+    assert slew_look(0.1, 0.1 + 1e-4, cfg, 0.005) == pytest.approx(0.1 + 1e-4)   # a small step at once
 
 
 # ----------------------------------------------------------------- drag calibration

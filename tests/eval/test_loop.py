@@ -618,6 +618,53 @@ def test_discovery_holds_its_height_so_a_platform_pulling_away_at_the_hand_over_
     assert min(z[0]) > 5.5 - 0.3 and min(z[1]) < 5.5 - 1.0, (min(z[0]), min(z[1]))
 
 
+def test_a_gimbal_pointed_at_the_estimate_keeps_a_platform_pulling_away_in_view():
+    # The hand-over above (seed 9, 5.15 s into the cycle): with the nadir gimbal the tag
+    # leaves the view after 0.25 s and the flight never tracks; leaned along the heading
+    # at the estimate (gimbal.pointing = "target", the pitch joint at a Zenmuse X3's 90
+    # deg) the camera sees it in 76 of 80 frames and tracks after the 1 s of discovery.
+    # The look angle (the plant's, slewed at 120 deg/s) follows the true direction to the
+    # tag within 2 deg once it has slewed (after 0.5 s): the estimate, not the truth, aims it.
+    from alight.config import replace_path
+
+    cfg = dataclasses.replace(load_scenario("default"), camera_mode="geometric", seed=9, max_time_s=4.0)
+    for key, value in (("scenario.platform.motion.profile", "stop-and-go"), ("scenario.platform.motion.speed", 10.0),
+                       ("scenario.platform.motion.cycle_offset_s", 5.15), ("scenario.tag.pad", "tagCustom48h12-2level"),
+                       ("gimbal.pitch_limit_deg", 90.0)):
+        cfg = replace_path(cfg, key, value)
+    nadir, point = (ClosedLoop(replace_path(cfg, "gimbal.pointing", p)).run() for p in ("nadir", "target"))
+    assert "track" not in [tr.to_mode for tr in nadir.transitions] and nadir.n_detections < 0.2 * nadir.n_frames
+    assert [tr.to_mode for tr in point.transitions][:1] == ["track"] and point.n_detections > 0.9 * point.n_frames
+
+    def true_look(row):   # the angle from nadir, along the heading, to the true tag
+        fwd = (row.target_x - row.x) * math.cos(row.yaw) + (row.target_y - row.y) * math.sin(row.yaw)
+        return math.degrees(math.atan2(fwd, row.z - row.target_z))
+
+    err = [abs(row.gimbal_look_deg - true_look(row)) for row in point.rows if row.t > 0.5]
+    assert max(err) < 2.0, max(err)
+    assert max(row.gimbal_look_deg for row in point.rows) > 25.0                # it did lean
+    assert all(row.gimbal_look_deg == 0.0 for row in nadir.rows)
+
+
+def test_the_blur_and_rolling_shutter_worlds_carry_the_gimbals_look_angle():
+    """RecentTruth (the sub-frame worlds of a rendered camera) keeps each step's look angle:
+    its camera leans as the flight's did, not as a nadir gimbal would."""
+    from alight.config import replace_path
+    from alight.eval.loop import RecentTruth
+    from alight.scenes import motion as _motion
+    from alight.scenes.plant import QuadState
+
+    cfg = replace_path(replace_path(load_scenario("default"), "gimbal.pointing", "target"), "gimbal.pitch_limit_deg", 90.0)
+    rt = RecentTruth(cfg, 0.05)
+    ps = _motion.trajectory(cfg.scenario.platform.motion, np.array([0.0]))[0]
+    q = QuadState.hover([-2.0, 0.0, 5.5], yaw=0.0)
+    rt.push(0.0, ps, q, 0.0)
+    rt.push(0.005, ps, q, 0.3)
+    axes = [st.T_WC[:3, 2] for st in rt.states_at([0.001, 0.006])]
+    np.testing.assert_allclose(axes[0], [0.0, 0.0, -1.0], atol=1e-12)
+    np.testing.assert_allclose(axes[1], [math.sin(0.3), 0.0, -math.cos(0.3)], atol=1e-12)
+
+
 def test_the_kinematic_acceleration_follows_stop_and_go_braking_closer_than_the_window_slope():
     # Stop-and-go at 10 m/s on the nested pad, the default scenario with the geometric
     # camera, seed 0, 12 s: the acceleration the controllers get (at the last accepted
