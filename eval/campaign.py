@@ -699,7 +699,8 @@ def _describe(land: LandConfig) -> dict:
             "tag_pad": sc.tag.pad, "tag_print": sc.tag.print, "sensor_model": land.camera.sensor.model,
             "navigation": land.navigation.preset, "wind_mean_mps": float(np.linalg.norm(land.wind.mean_W)),
             "target_estimate": land.target_estimate, "faults": "+".join(land.faults.enabled_names) or "none",
-            "platform_link": "cooperative" if land.platform_link.enabled else "none"}
+            "platform_link": "cooperative" if land.platform_link.enabled else "none",
+            "gimbal_pointing": land.gimbal.pointing}
 
 
 #: The fault counts of metrics.json (eval/land.py) that the tables carry (zero with faults off).

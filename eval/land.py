@@ -155,6 +155,7 @@ def landing_metrics(cfg: LandConfig, res: LoopResult, camera_label: str) -> dict
         "variant": cfg.variant if cfg.camera_mode == "rendered" else "geometric",
         "target_estimate": ("ekf" if cfg.target_estimate == "ekf"
                             else "truth (TRUE platform state given to the controllers; an idealisation)"),
+        "gimbal_pointing": cfg.gimbal.pointing,
         "landed": landed, "status": res.status, "reason": why,
         "time_to_land_s": res.t_end if res.status == "touchdown" else None,
         "sim_time_s": res.t_end, "wall_time_s": res.wall_s,
@@ -364,7 +365,8 @@ def _num(v, digits: int) -> str:
 
 def format_metrics(m: dict) -> str:
     lines = [f"{m['scenario']}: {'LANDED' if m['landed'] else 'NOT LANDED'} - {m['reason']}",
-             f"  camera: {m['camera']}; detector: {m['variant']}",
+             f"  camera: {m['camera']}; detector: {m['variant']}"
+             + ("; gimbal pointed at the target estimate" if m.get("gimbal_pointing") == "target" else ""),
              f"  sim {m['sim_time_s']:.1f} s in {m['wall_time_s']:.1f} s wall (real-time factor {m['real_time_factor']:.2f}x"
              + (f", {m['real_time_factor_after_first_frame']:.2f}x after the first frame's compile"
                 if m.get("real_time_factor_after_first_frame") else "") + ")",

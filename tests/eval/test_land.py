@@ -10,7 +10,7 @@ import pytest
 
 from alight.cli import main
 from alight.config import from_dict
-from alight.eval.land import LandConfig, load_scenario, run_landing
+from alight.eval.land import LandConfig, format_metrics, load_scenario, run_landing
 
 
 def test_geometric_camera_lands_at_5_mps(tmp_path):
@@ -21,6 +21,8 @@ def test_geometric_camera_lands_at_5_mps(tmp_path):
     assert m["touchdown"]["offset_from_tag_m"] < 0.15
     assert m["touchdown"]["descent_speed_mps"] < 1.0
     assert "NOT rendered" in m["camera"]
+    assert m["gimbal_pointing"] == "nadir" and "gimbal pointed" not in format_metrics(m)
+    assert "gimbal pointed at the target" in format_metrics({**m, "gimbal_pointing": "target"})
     assert [t["to"] for t in m["transitions"]] == ["track", "land", "touchdown"]
     # GNSS navigation (the default): the target's world estimate inherits the own-position
     # bias, its position relative to the quadrotor does not

@@ -646,6 +646,21 @@ def test_a_gimbal_pointed_at_the_estimate_keeps_a_platform_pulling_away_in_view(
     assert all(row.gimbal_look_deg == 0.0 for row in nadir.rows)
 
 
+def test_the_stop_and_go_scenario_lands_with_its_pointing_gimbal_and_not_without():
+    # presets/land-stop-and-go.toml flown with the geometric camera (the rendered run is in
+    # the README): the platform pulls away as the flight begins; pointing, it lands on the
+    # first attempt; the same flight with the nadir gimbal sees the tag in a few frames only.
+    from alight.config import replace_path
+
+    cfg = dataclasses.replace(load_scenario("stop-and-go"), camera_mode="geometric", max_time_s=20.0)
+    assert cfg.gimbal.pointing == "target" and cfg.scenario.platform.motion.cycle_offset_s == 5.15
+    point = ClosedLoop(cfg).run()
+    nadir = ClosedLoop(replace_path(cfg, "gimbal.pointing", "nadir")).run()
+    assert point.touchdown is not None and point.touchdown.success
+    assert [tr.to_mode for tr in point.transitions] == ["track", "land", "touchdown"]
+    assert nadir.touchdown is None and nadir.n_detections < 0.05 * nadir.n_frames
+
+
 def test_the_blur_and_rolling_shutter_worlds_carry_the_gimbals_look_angle():
     """RecentTruth (the sub-frame worlds of a rendered camera) keeps each step's look angle:
     its camera leans as the flight's did, not as a nadir gimbal would."""
