@@ -231,9 +231,9 @@ class GimbalConfig:
     default +-30 deg less the body's pitch: raise ``pitch_limit_deg`` with pointing; a
     joint at its limit leaves the camera where it is, reported), and the gimbal reports
     it through its encoders like the stabilisation angles (the measurement chain reads
-    it). Pitch only: a DJI Zenmuse X3 (the M100's camera) points
-    in pitch and pan, its roll only stabilises; the quadrotor's yaw follows the target's
-    heading, so pitch covers the along-track gap."""
+    it). Pitch only: a DJI Zenmuse X3 (the M100's camera) points in pitch and pan, its
+    roll only stabilises; the quadrotor's yaw follows the target's heading, so pitch
+    covers the along-track gap."""
 
     roll_limit_deg: float = param(30.0, ge=0.0, le=180.0, doc="[deg] |joint roll| limit (chosen: +-30 deg)")
     pitch_limit_deg: float = param(30.0, ge=0.0, le=180.0,
@@ -511,7 +511,7 @@ def gimbal_state(R_WB: np.ndarray, cfg: GimbalConfig = GimbalConfig(), look: flo
         z = R_BPG[:, 2]
         level_roll, level_pitch = -math.asin(max(-1.0, min(1.0, z[1]))), math.atan2(z[0], z[2])
     else:
-        level_roll, level_pitch = 0.0, (-look if look != 0.0 else 0.0)
+        level_roll, level_pitch = 0.0, (-look if look else 0.0)   # (no -0.0 when level)
     return GimbalState(jr, jp, sat, R_BG, level_roll, level_pitch)
 
 
