@@ -21,7 +21,9 @@ acceleration at the measurement time (an oracle). Last, a braking ONSET: 10 m/s,
 jerk of -3 m/s^3 from t = 5 s; the kinematic filter's mean estimate 0.4, 0.8, 1.0 and 2.0 s
 into it (true -1.2, -2.4, -3.0, -6.0 m/s^2) over 20 seeds, per jerk intensity.
 
-    .venv/bin/python bench/bench_acceleration.py [--sigma 0.03] [--seconds 60] [--jerk 1,3,10,30]
+    .venv/bin/python bench/bench_acceleration.py [--sigma 0.03] [--seconds 60] [--jerk 1,3,10,30] [--snap 10,30,100]
+
+``--snap``: the constant-jerk filter (``kinematic_order = 3``) at these snap intensities beside them.
 """
 
 from __future__ import annotations
@@ -76,7 +78,7 @@ def _run(profile: str, seconds: float, sigma: float, estimators: dict, seed: int
     return out
 
 
-def _estimators(jerks):
+def _estimators(jerks, snaps=()):
     def window():
         w = AlongTrackAcceleration(AccelerationConfig())
         return lambda t, est, z, var, a_true: (w.update(t, est.v), None)
@@ -91,17 +93,26 @@ def _estimators(jerks):
     for q in jerks:
         for sig in (2.0, 0.0):
             make[f"kinematic q_j={q:g}, k={sig:g}"] = (lambda q=q, sig=sig: kinematic(q, sig))
+
+    def constant_jerk(q):
+        k = KinematicAcceleration(AccelerationConfig(method="kinematic", kinematic_order=3, snap_psd=q))
+        return lambda t, est, z, var, a_true: (k.add(t, z, est.theta, var), None)
+
+    for q in snaps:
+        make[f"kinematic order 3 q_s={q:g}"] = (lambda q=q: constant_jerk(q))
     return make
 
 
-def _onset(jerks, sigma: float, seeds: int = 20) -> None:
+def _onset(jerks, sigma: float, seeds: int = 20, snaps=()) -> None:
     print(f"braking onset (jerk -3 m/s^3 from 10 m/s), sigma {sigma} m, {seeds} seeds: mean estimate [m/s^2]")
     print(f"{'jerk_psd':>8s} {'+0.4 s (-1.2)':>14s} {'+0.8 s (-2.4)':>14s} {'+1.0 s (-3.0)':>14s} {'+2.0 s (-6.0)':>14s}")
-    for q in jerks:
+    for q in [(2, q) for q in jerks] + [(3, q) for q in snaps]:
         got = []
+        order, q = q
         for seed in range(seeds):
             rng = np.random.default_rng(seed)
-            k = KinematicAcceleration(AccelerationConfig(method="kinematic", jerk_psd=q, max_abs_mps2=50.0))
+            k = KinematicAcceleration(AccelerationConfig(method="kinematic", jerk_psd=q, max_abs_mps2=50.0,
+                                                         kinematic_order=order, snap_psd=q))
             at = {}
             for i in range(141):
                 t = 0.05 * i
@@ -109,7 +120,8 @@ def _onset(jerks, sigma: float, seeds: int = 20) -> None:
                 at[i] = k.add(t, np.array([s, 0.0, 0.5]) + rng.normal(0.0, sigma, 3), 0.0, sigma ** 2)
             got.append([at[108], at[116], at[120], at[140]])
         m = np.mean(got, axis=0)
-        print(f"{q:8g} {m[0]:14.2f} {m[1]:14.2f} {m[2]:14.2f} {m[3]:14.2f}")
+        name = f"{q:g}" if order == 2 else f"snap {q:g}"
+        print(f"{name:>8s} {m[0]:14.2f} {m[1]:14.2f} {m[2]:14.2f} {m[3]:14.2f}")
 
 
 def main():
@@ -118,9 +130,11 @@ def main():
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--jerk", default="1,3,10,30", help="kinematic jerk intensities [m^2/s^5] to try")
+    ap.add_argument("--snap", default="", help="order-3 (constant-jerk) snap intensities [m^2/s^7] to try")
     args = ap.parse_args()
     jerks = [float(x) for x in args.jerk.split(",")]
-    make = _estimators(jerks)
+    snaps = [float(x) for x in args.snap.split(",") if x]
+    make = _estimators(jerks, snaps)
     rows = {}
     for profile in ("stop-and-go", "straight"):
         agg = {k: ([], [], [], []) for k in make}
@@ -138,7 +152,7 @@ def main():
         sg, st = rows["stop-and-go"][k], rows["straight"][k]
         print(f"{k:26s} {rms(sg[0]):7.3f} {rms(sg[1]):12.3f} {rms(sg[2]):9.3f} |           {rms(st[0]):7.3f} "
               f"{rms(st[1]):7.3f} {float(np.mean(st[3])):7.3f}")
-    _onset(jerks, args.sigma)
+    _onset(jerks, args.sigma, snaps=snaps)
 
 
 if __name__ == "__main__":

@@ -57,6 +57,13 @@ class AccelerationConfig:
                             doc="[m^2/s^5] 'kinematic': intensity of the white jerk driving the acceleration "
                                 "(chosen: bench/bench_acceleration.py; a stop-and-go platform at 10 m/s jerks "
                                 "up to 3.1 m/s^3)")
+    kinematic_order: int = param(2, ge=2, le=3,
+                                 doc="'kinematic': 2, a constant-acceleration filter driven by white jerk "
+                                     "(jerk_psd); 3, a constant-jerk one driven by white snap (snap_psd), "
+                                     "whose acceleration does not lag a steady jerk (a braking onset) and is "
+                                     "noisier")
+    snap_psd: float = param(30.0, gt=0.0, le=1e8,
+                            doc="[m^2/s^7] 'kinematic', order 3: intensity of the white snap driving the jerk")
     kinematic_significance: float = param(0.0, ge=0.0, le=100.0,
                                           doc="'kinematic': an acceleration within this many of the filter's "
                                               "posterior standard deviations of 0 reads as 0 (0: none; that std "
@@ -181,8 +188,9 @@ class KinematicAcceleration:
         self._t: float | None = None
         self._z = (0.0, 0.0)       # the last measurement's (x, y) [m] in W
         self._s = 0.0              # the measured track coordinate [m] summed so far
-        self._x = np.zeros(3)      # [s, v, a]
-        self._P = np.zeros((3, 3))
+        n = self.cfg.kinematic_order + 1
+        self._x = np.zeros(n)      # [s, v, a] (order 2) or [s, v, a, j] (order 3)
+        self._P = np.zeros((n, n))
 
     def add(self, t: float, z_W, theta: float, var: float) -> float:
         cfg = self.cfg
@@ -193,8 +201,9 @@ class KinematicAcceleration:
             return self.value
         if self._t is None:    # s = 0 here; the speed from the next measurements (a flat prior)
             self._t, self._z, self._s = t, (zx, zy), 0.0
-            self._x = np.zeros(3)
-            self._P = np.diag([var, 1e4, cfg.initial_sigma_mps2 ** 2])
+            n = cfg.kinematic_order + 1
+            self._x = np.zeros(n)
+            self._P = np.diag([var, 1e4, cfg.initial_sigma_mps2 ** 2, 10.0 ** 2][:n])   # (jerk: 10 m/s^3)
             return self.value
         self._s += math.cos(theta) * (zx - self._z[0]) + math.sin(theta) * (zy - self._z[1])
         self._predict(t - self._t)
@@ -211,22 +220,30 @@ class KinematicAcceleration:
         return None if self._t is None or self._P[1, 1] > 1e3 else float(self._x[1])
 
     def _predict(self, dt: float) -> None:
-        """The constant-acceleration step with the white-jerk noise's exact discretisation."""
-        F = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
-        d2, d3 = dt * dt, dt ** 3
-        # filterpy's Q_continuous_white_noise(3, dt, jerk_psd), written out: filterpy is
-        # imported only by ekf.py's adapter (its import costs ~1 s at start-up)
-        Q = self.cfg.jerk_psd * np.array([[d3 * d2 / 20.0, d2 * d2 / 8.0, d3 / 6.0],
-                                          [d2 * d2 / 8.0, d3 / 3.0, d2 / 2.0],
-                                          [d3 / 6.0, d2 / 2.0, dt]])
+        """The step of the order's integrator chain with the white noise's exact
+        discretisation: ``Q_ij = q dt^(2n-1-i-j) / ((n-1-i)! (n-1-j)! (2n-1-i-j))`` for
+        ``n`` states (order 2: filterpy's Q_continuous_white_noise(3, dt, jerk_psd), written
+        out: filterpy is imported only by ekf.py's adapter, its import costs ~1 s)."""
+        n = len(self._x)
+        q = self.cfg.jerk_psd if n == 3 else self.cfg.snap_psd
+        F = np.eye(n)
+        Q = np.empty((n, n))
+        for i in range(n):
+            for j in range(n):
+                if j > i:
+                    F[i, j] = dt ** (j - i) / math.factorial(j - i)
+                e = 2 * n - 1 - i - j
+                Q[i, j] = q * dt ** e / (math.factorial(n - 1 - i) * math.factorial(n - 1 - j) * e)
         self._x = F @ self._x
         self._P = F @ self._P @ F.T + Q
 
     def _update(self, s_meas: float, var: float) -> None:
-        """Joseph-form update on the track coordinate (H = [1, 0, 0])."""
+        """Joseph-form update on the track coordinate (H = [1, 0, ...])."""
         P = self._P
         K = P[:, 0] / (P[0, 0] + var)
         self._x = self._x + K * (s_meas - self._x[0])
-        IKH = np.eye(3) - np.outer(K, [1.0, 0.0, 0.0])
+        H = np.zeros(len(self._x))
+        H[0] = 1.0
+        IKH = np.eye(len(self._x)) - np.outer(K, H)
         P = IKH @ P @ IKH.T + var * np.outer(K, K)
         self._P = 0.5 * (P + P.T)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from alight.estimation.acceleration import AccelerationConfig, AlongTrackAcceleration
+from alight.estimation.acceleration import AccelerationConfig, AlongTrackAcceleration, KinematicAcceleration
 
 
 def test_a_ramp_in_speed_gives_its_slope_and_noise_alone_gives_zero(rng):
@@ -132,3 +132,30 @@ def test_kinematic_filter_ignores_old_and_invalid_input_and_resets():
     assert est.value == 0.0 and est.speed is None
     off = _kin(enabled=False)
     assert [off.add(0.05 * k, (3.0 * (0.05 * k) ** 2, 0.0, 0.0), 0.0, 1e-4) for k in range(40)][-1] == 0.0
+
+
+def test_the_constant_jerk_filter_follows_a_braking_onset_without_the_constant_acceleration_lag():
+    """A braking onset (10 m/s, then a jerk of -3 m/s^3 from t = 5 s; 20 Hz, 1 cm noise),
+    20 seeds: 0.8 s into it (true -2.4 m/s^2) the constant-acceleration filter (order 2,
+    jerk_psd 10) lags, its mean -1.77 (bench_acceleration.py); the constant-jerk one (order
+    3, snap_psd 10) has none, mean -2.40: asserted within 0.2 against a lag of more than
+    0.4; on the constant-speed stretch before it (2-5 s) the order-3 filter is also the
+    quieter one (RMS 0.3 against 0.55 m/s^2 in the bench's 40 s runs)."""
+    a2s, a3s, quiet2, quiet3 = [], [], [], []
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        two = _kin()
+        three = KinematicAcceleration(AccelerationConfig(method="kinematic", kinematic_order=3, snap_psd=10.0))
+        for i in range(117):
+            t = 0.05 * i
+            s = 10.0 * t - 0.5 * max(0.0, t - 5.0) ** 3
+            z = np.array([s, 0.0, 0.5]) + rng.normal(0.0, 0.01, 3)
+            a2, a3 = two.add(t, z, 0.0, 0.01 ** 2), three.add(t, z, 0.0, 0.01 ** 2)
+            if 2.0 <= t < 5.0:
+                quiet2.append(a2)
+                quiet3.append(a3)
+        a2s.append(a2)
+        a3s.append(a3)
+    assert abs(np.mean(a3s) + 2.4) < 0.2, np.mean(a3s)
+    assert np.mean(a2s) > -2.4 + 0.4, np.mean(a2s)
+    assert np.sqrt(np.mean(np.square(quiet3))) < np.sqrt(np.mean(np.square(quiet2)))
