@@ -62,8 +62,9 @@ class AccelerationConfig:
                                      "(jerk_psd); 3, a constant-jerk one driven by white snap (snap_psd), "
                                      "whose acceleration does not lag a steady jerk (a braking onset) and is "
                                      "noisier")
-    snap_psd: float = param(30.0, gt=0.0, le=1e8,
-                            doc="[m^2/s^7] 'kinematic', order 3: intensity of the white snap driving the jerk")
+    snap_psd: float = param(10.0, gt=0.0, le=1e8,
+                            doc="[m^2/s^7] 'kinematic', order 3: intensity of the white snap driving the jerk "
+                                "(chosen: bench/bench_acceleration.py, against 3, 30, 100 and 300)")
     kinematic_significance: float = param(0.0, ge=0.0, le=100.0,
                                           doc="'kinematic': an acceleration within this many of the filter's "
                                               "posterior standard deviations of 0 reads as 0 (0: none; that std "
