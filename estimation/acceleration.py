@@ -60,8 +60,9 @@ class AccelerationConfig:
     kinematic_order: int = param(2, ge=2, le=3,
                                  doc="'kinematic': 2, a constant-acceleration filter driven by white jerk "
                                      "(jerk_psd); 3, a constant-jerk one driven by white snap (snap_psd), "
-                                     "whose acceleration does not lag a steady jerk (a braking onset) and is "
-                                     "noisier")
+                                     "whose acceleration does not lag a steady jerk (a braking onset; on the "
+                                     "synthetic tracks of bench/bench_acceleration.py also the quieter one; an "
+                                     "option: README, 'Platform acceleration')")
     snap_psd: float = param(10.0, gt=0.0, le=1e8,
                             doc="[m^2/s^7] 'kinematic', order 3: intensity of the white snap driving the jerk "
                                 "(chosen: bench/bench_acceleration.py, against 3, 30, 100 and 300)")
