@@ -106,9 +106,8 @@ def _estimators(jerks, snaps=()):
 def _onset(jerks, sigma: float, seeds: int = 20, snaps=()) -> None:
     print(f"braking onset (jerk -3 m/s^3 from 10 m/s), sigma {sigma} m, {seeds} seeds: mean estimate [m/s^2]")
     print(f"{'jerk_psd':>8s} {'+0.4 s (-1.2)':>14s} {'+0.8 s (-2.4)':>14s} {'+1.0 s (-3.0)':>14s} {'+2.0 s (-6.0)':>14s}")
-    for q in [(2, q) for q in jerks] + [(3, q) for q in snaps]:
+    for order, q in [(2, q) for q in jerks] + [(3, q) for q in snaps]:
         got = []
-        order, q = q
         for seed in range(seeds):
             rng = np.random.default_rng(seed)
             k = KinematicAcceleration(AccelerationConfig(method="kinematic", jerk_psd=q, max_abs_mps2=50.0,

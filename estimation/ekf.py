@@ -821,10 +821,8 @@ class TargetEKF:
         consistent with it restarts the filter from the two (the initialisation's checks)."""
         c, self._challenger = self._challenger, m
         if c is not None and self._pair_problem(*sorted((c, m), key=lambda x: x.t)) is None:
-            self.reset(f"start not confirmed: measurements at t={c.t!r} s and t={m.t!r} s were gated and "
-                       "agree with each other")
-            self._pending = c
-            return self._init_step(m)
+            return self._restart(c, m, f"start not confirmed: measurements at t={c.t!r} s and t={m.t!r} s were "
+                                       "gated and agree with each other")
         return _result("gated", _gated_reason(nis, self._gate) + " (start not yet confirmed)", m.t, nis)
 
     def _gated_in_a_row(self, m: _Meas, nis: float) -> UpdateResult:
@@ -837,11 +835,15 @@ class TargetEKF:
             del run[:-n]
             a = min(run, key=lambda x: x.t)
             if a is not m and a.t < m.t and self._pair_problem(a, m) is None:
-                self.reset(f"{n} measurements in a row gated (t={a.t!r} to {m.t!r} s), consistent with each "
-                           "other: restarted from them")
-                self._pending = a
-                return self._init_step(m)
+                return self._restart(a, m, f"{n} measurements in a row gated (t={a.t!r} to {m.t!r} s), "
+                                           "consistent with each other: restarted from them")
         return _result("gated", _gated_reason(nis, self._gate), m.t, nis)
+
+    def _restart(self, a: _Meas, m: _Meas, reason: str) -> UpdateResult:
+        """Reset (``reason``) and start again from the kept ``a`` and the new ``m``."""
+        self.reset(reason)
+        self._pending = a
+        return self._init_step(m)
 
     def _pair_problem(self, a: _Meas, b: _Meas) -> str | None:
         """Why measurements ``a`` and then ``b`` (``a.t <= b.t``) cannot start the filter
