@@ -1,0 +1,64 @@
+"""The autopilot's wind estimate (control.wind) against the plant's true wind."""
+
+import math
+
+import numpy as np
+import pytest
+
+from alight.control.command import AttitudeCommand
+from alight.control.pid import PositionControllerConfig
+from alight.control.wind import WindEstimateConfig, WindEstimator
+from alight.scenes import plant as P
+
+PC = PositionControllerConfig()
+DT = 0.01
+
+
+def _fly(wind, seconds, v_W=(10.0, 0.0, 0.0), seed=0, later=None):
+    """The M100 plant trimmed at ``v_W`` in ``wind`` (3,), its trim command held; the filter
+    fed the velocity with the navigation's 0.1 m/s white noise. ``later``: (t, wind) a
+    change of the true wind at t. Returns the estimates (n, 3), one per 10 ms step."""
+    rng = np.random.default_rng(seed)
+    cfg = P.PlantConfig()
+    q = P.trim([0.0, 0.0, 10.0], v_W, 0.0, cfg, wind)
+    cmd = AttitudeCommand(float(q.rpy[0]), float(q.rpy[1]), q.thrust, yaw=0.0)
+    est = WindEstimator(WindEstimateConfig(), PC.drag_xy, PC.drag_quad_xy)
+    out = []
+    for k in range(int(round(seconds / DT))):
+        w = wind if later is None or k * DT < later[0] else later[1]
+        out.append(est.update(DT, q.v_W + rng.normal(0.0, 0.1, 3), q.R_WB, cmd.thrust))
+        q = P.step(q, cmd, DT, cfg, w)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("wind", [(0.0, 0.0, 0.0), (-5.0, 0.0, 0.0), (5.0, 0.0, 0.0), (0.0, 5.0, 0.0),
+                                  (-8.0, 0.0, 0.0)])
+def test_steady_flight_gives_the_wind_within_the_drag_models_mismatch(wind):
+    # the filter's model is the controller's world-frame drag fit, the plant's drag is
+    # body-frame: they differ by up to 0.6 deg of tilt, ~0.4 m/s of wind at 10 m/s (measured
+    # 0.36 m/s in a 5 m/s headwind, 0.66 in 8 m/s); the noise averages to a few cm/s
+    est = _fly(wind, 5.0)
+    last = est[-200:, :2]
+    np.testing.assert_allclose(last.mean(axis=0), wind[:2], atol=0.4 + 0.05 * math.hypot(*wind[:2]))
+    assert np.all(last.std(axis=0) < 0.15)
+    assert np.all(est[:, 2] == 0.0)   # no vertical wind estimated
+
+
+def test_a_wind_that_sets_in_is_followed_within_seconds():
+    # a 5 m/s headwind from t = 2 s under a held command (the vehicle slows from 10 to 5.6 m/s)
+    est = _fly((0.0, 0.0, 0.0), 8.0, later=(2.0, (-5.0, 0.0, 0.0)))
+    assert abs(est[195, 0]) < 0.4                 # before it: still air
+    assert -5.0 < est[400, 0] < -3.0              # 2 s after: most of it
+    assert est[-1, 0] == pytest.approx(-5.0, abs=0.6)
+
+
+def test_bad_steps_are_refused_and_the_estimate_is_bounded():
+    est = WindEstimator(WindEstimateConfig(enabled=True, max_wind_mps=3.0), PC.drag_xy, PC.drag_quad_xy)
+    assert np.all(est.wind_W == 0.0) and est.wind_sigma == math.inf
+    R = np.eye(3)
+    est.update(DT, [10.0, 0.0, 0.0], R, 9.81)
+    with pytest.raises(ValueError, match="dt must be > 0"):
+        est.update(0.0, [10.0, 0.0, 0.0], R, 9.81)
+    for _ in range(300):   # level, 10 m/s held without the thrust that holds it: "a strong tailwind"
+        w = est.update(DT, [10.0, 0.0, 0.0], R, 9.81)
+    assert math.hypot(w[0], w[1]) == pytest.approx(3.0, rel=1e-9)   # clipped to max_wind_mps
