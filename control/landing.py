@@ -83,6 +83,16 @@ class LandingConfig:
                                     "the flight tilt)")
     level_tilt_deg: float = param(0.0, ge=0.0, lt=90.0,
                                   doc="[deg] the tilt limit of the level-off (0: level)")
+    level_compensate: bool = param(False, doc="before the level-off, lead the reference by what the level-off "
+                                              "will lose: once level the thrust holds no drag, the vehicle falls "
+                                              "behind the deck by the drag it was holding (the drag model on the "
+                                              "air speed and the PID's integral), so it arrives ahead and faster "
+                                              "by that loss over level_lead_s (:meth:`LandingController.level_lead`)")
+    level_ramp_s: float = param(0.5, gt=0.0, le=5.0,
+                                doc="[s] the lead is blended in over this long before the level-off (chosen)")
+    attitude_tau_s: float = param(0.1, gt=0.0, le=2.0,
+                                  doc="[s] the autopilot's attitude time constant the level-off's loss is predicted "
+                                      "with (its own airframe's: the M100 plant's tau_attitude)")
     contact_ramp_s: float = param(0.0, ge=0.0, le=5.0,
                                   doc="[s] on contact the thrust is commanded down to the contact thrust "
                                       "linearly over this long (0: at once)")
@@ -111,15 +121,19 @@ def landing_frame(t: float, target: TargetState) -> LandingFrame:
 
 
 def landing_request(t: float, p_W, v_W, target: TargetState, cfg: LandingConfig = LandingConfig(),
-                    planner_cfg: PlannerConfig = PlannerConfig(), horizon: float | None = None) -> PlanRequest:
+                    planner_cfg: PlannerConfig = PlannerConfig(), horizon: float | None = None,
+                    wind_W=None) -> PlanRequest:
     """The planning problem from the quadrotor at ``p_W``, ``v_W`` (3,) [m, m/s] in W
     at time ``t`` [s] to the deck: end ``[0, 0, end_height, 0]`` (tag centre, zero
-    relative velocity); ``horizon`` [s] defaults to :func:`horizon_for`."""
+    relative velocity); ``horizon`` [s] defaults to :func:`horizon_for`. The plan's drag
+    acts on the platform's speed less the wind estimate ``wind_W`` (3,) [m/s] along its
+    heading (None: still air): a headwind's drag is budgeted in the plan's lean."""
     frame = landing_frame(t, target)
     start = frame.state_from_W(t, p_W, v_W)
     end = np.array([0.0, 0.0, cfg.end_height, 0.0])
     T = horizon_for(start, end, planner_cfg) if horizon is None else float(horizon)
-    return PlanRequest(start=start, end=end, horizon=T, v_platform=float(target.v), t0=float(t))
+    v_air = float(target.v) - (0.0 if wind_W is None else float(np.asarray(wind_W, dtype=float) @ target.e_x))
+    return PlanRequest(start=start, end=end, horizon=T, v_platform=v_air, t0=float(t))
 
 
 def landing_reference(plan: Plan, t: float, target: TargetState,
@@ -143,12 +157,15 @@ class LandingController:
     """
 
     def __init__(self, plan: Plan, cfg: LandingConfig = LandingConfig(), integral_accel=None,
-                 gear_height: float = 0.0):
+                 gear_height: float = 0.0, feet_B=None):
         if not plan.success:
             raise ValueError(f"LandingController: the plan failed ({plan.reason}); keep tracking instead")
         self.cfg = cfg
         self.plan = plan
         self.gear_height = float(gear_height)
+        # the gear's feet (n, 3) [m] in B (its own airframe's geometry), else one foot gear_height below
+        self.feet_B = (np.array([[0.0, 0.0, -self.gear_height]]) if feet_B is None
+                       else np.asarray(feet_B, dtype=float).reshape(-1, 3))
         self._levelled = False   # this attempt's level-off has begun (latched)
         self._pc = PositionController(cfg.position)
         if integral_accel is not None:   # the tracker's held-off disturbance (wind): a bumpless hand-over
@@ -164,26 +181,59 @@ class LandingController:
             raise ValueError(f"LandingController.set_plan: the plan failed ({plan.reason})")
         self.plan = plan
 
-    def update(self, t: float, dt: float, p_W, v_W,
-               target: TargetState) -> tuple[AttitudeCommand, LandingReference, np.ndarray]:
+    def update(self, t: float, dt: float, p_W, v_W, target: TargetState, R_WB=None,
+               wind_W=None) -> tuple[AttitudeCommand, LandingReference, np.ndarray]:
+        """One step; ``R_WB`` (3, 3): the attitude the navigation reports (for the level-off's
+        lowest foot; None: the feet straight below); ``wind_W`` (3,): the wind estimate the
+        drag is compensated with (None: still air)."""
         ref = landing_reference(self.plan, t, target, self.cfg)
-        level = self._level_now(p_W, v_W, target)
+        level = self._level_now(p_W, v_W, target, R_WB)
+        if self.cfg.level_compensate and not level and self.cfg.level_lead_s > 0.0:
+            dp, dv = self.level_lead(p_W, v_W, target, R_WB, wind_W)
+            ref = LandingReference(ref.p_W + dp, ref.v_W + dv, ref.a_ff_W, ref.sample, ref.phase)
         max_tilt = math.radians(self.cfg.level_tilt_deg if level else self.cfg.max_tilt_deg)
-        cmd, _ = self._pc.update(dt, p_W, v_W, ref.p_W, ref.v_W, ref.a_ff_W, yaw=target.theta, max_tilt=max_tilt)
+        cmd, _ = self._pc.update(dt, p_W, v_W, ref.p_W, ref.v_W, ref.a_ff_W, yaw=target.theta, max_tilt=max_tilt,
+                                 wind_W=wind_W)
         return cmd, ref, ref.p_W - np.asarray(p_W, dtype=float)
 
-    def _level_now(self, p_W, v_W, target: TargetState) -> bool:
+    def level_lead(self, p_W, v_W, target: TargetState, R_WB=None, wind_W=None) -> tuple[np.ndarray, np.ndarray]:
+        """(position, velocity) (3,) each [m, m/s] in W that the reference leads by before the
+        level-off. Once level, the thrust no longer holds the horizontal force the controller
+        was applying against the drag: the drag model on the air speed ``v - wind`` plus
+        the PID's integral, ``a_d`` (2,) [m/s^2]. With the attitude following the level
+        command at ``attitude_tau_s`` (tau) over the level-off's ``level_lead_s`` (T), the
+        vehicle loses ``a_d (T - tau (1 - e^(-T/tau)))`` of velocity and ``a_d (T^2/2 - tau T +
+        tau^2 (1 - e^(-T/tau)))`` of position against the deck (0.30 m/s and 1.7 cm in 15 m/s
+        of air, T 0.15 s): the lead, blended in linearly over the ``level_ramp_s`` before the
+        level-off is predicted to begin (the contact prediction of :meth:`levelling`)."""
+        cfg, pc = self.cfg, self._pc.cfg
+        T, tau = cfg.level_lead_s, cfg.attitude_tau_s
+        u = np.asarray(v_W, dtype=float)[:2] - (0.0 if wind_W is None else np.asarray(wind_W, dtype=float)[:2])
+        a_d = (pc.drag_xy + pc.drag_quad_xy * float(np.hypot(u[0], u[1]))) * u + self._pc.integral_accel()[:2]
+        e = -math.expm1(-T / tau)
+        dv, dx = a_d * (T - tau * e), a_d * (0.5 * T * T - tau * T + tau * tau * e)
+        to_level = self.contact_in(p_W, v_W, target, R_WB) - T
+        w = min(1.0, max(0.0, 1.0 - to_level / cfg.level_ramp_s))
+        return np.array([w * dx[0], w * dx[1], 0.0]), np.array([w * dv[0], w * dv[1], 0.0])
+
+    def _level_now(self, p_W, v_W, target: TargetState, R_WB=None) -> bool:
         """:meth:`levelling`, latched: once begun, this attempt stays level to the contact."""
-        self._levelled = self._levelled or self.levelling(p_W, v_W, target)
+        self._levelled = self._levelled or self.levelling(p_W, v_W, target, R_WB)
         return self._levelled
 
-    def levelling(self, p_W, v_W, target: TargetState) -> bool:
-        """Whether contact is predicted within ``level_lead_s``: the gear's height above the
-        deck (own estimate minus the target's height and ``gear_height``) over the descent
-        speed relative to the deck (at least 0.1 m/s, so a hover just above it levels too)."""
+    def levelling(self, p_W, v_W, target: TargetState, R_WB=None) -> bool:
+        """Whether contact is predicted within ``level_lead_s``: the lowest foot's height above
+        the deck (own estimate minus the target's height; the feet turned by the attitude
+        ``R_WB`` (3, 3) when given: a vehicle leaning 20 deg forward brings its front feet
+        4.5 cm lower than level) over the descent speed relative to the deck (at least 0.1
+        m/s, so a hover just above it levels too)."""
         lead = self.cfg.level_lead_s
-        if lead <= 0.0:
-            return False
-        h = float(p_W[2]) - float(target.p_W[2]) - self.gear_height
+        return lead > 0.0 and self.contact_in(p_W, v_W, target, R_WB) <= lead
+
+    def contact_in(self, p_W, v_W, target: TargetState, R_WB=None) -> float:
+        """[s] predicted time to contact: the lowest foot's height above the deck over the
+        descent speed relative to it, at least 0.1 m/s (:meth:`levelling`)."""
+        feet_z = self.feet_B[:, 2] if R_WB is None else self.feet_B @ np.asarray(R_WB, dtype=float)[2]
+        h = float(p_W[2]) - float(target.p_W[2]) + float(np.min(feet_z))
         descent = max(0.1, float(target.v_W[2]) - float(v_W[2]))
-        return h <= descent * lead
+        return h / descent

@@ -391,8 +391,10 @@ class PositionController:
         self._yaw_I = yaw
 
     def update(self, dt: float, p_W, v_W, p_ref_W, v_ref_W, a_ff_W=(0.0, 0.0, 0.0), yaw: float = 0.0,
-               max_tilt: float | None = None) -> tuple[AttitudeCommand, np.ndarray]:
-        """One control step of ``dt`` [s]; all vectors (3,) in W [m, m/s, m/s^2]."""
+               max_tilt: float | None = None, wind_W=None) -> tuple[AttitudeCommand, np.ndarray]:
+        """One control step of ``dt`` [s]; all vectors (3,) in W [m, m/s, m/s^2]; ``wind_W``:
+        the wind estimate (:mod:`alight.control.wind`), the drag compensated on ``v_W - wind_W``
+        (None: on ``v_W``)."""
         p = np.asarray(p_W, dtype=float)
         pr = np.asarray(p_ref_W, dtype=float)
         vr = np.asarray(v_ref_W, dtype=float)
@@ -405,4 +407,5 @@ class PositionController:
         # The feed-forward is added after the PID's output limits: they bound the
         # correction, the tilt and thrust limits bound the total.
         a = np.array([axy[0], axy[1], az[0]]) + aff
-        return attitude_from_acceleration(a, yaw, v_W, self.cfg, max_tilt), a
+        v_air = v_W if wind_W is None else np.asarray(v_W, dtype=float) - np.asarray(wind_W, dtype=float)
+        return attitude_from_acceleration(a, yaw, v_air, self.cfg, max_tilt), a

@@ -214,7 +214,8 @@ class PlanRequest:
     start, end (4,): ``[x, xdot, z, zdot]`` [m, m/s, m, m/s] of the quadrotor body
     origin relative to the tag (end: the predicted deck position with matched
     velocity, ``[0, 0, h, 0]``). horizon [s]: T. v_platform [m/s]: platform speed
-    (enters only the drag). t0 [s]: time of ``start`` (plan times are t0 + k dt).
+    (enters only the drag: the air speed along the heading where the wind is estimated,
+    :func:`alight.control.landing.landing_request`). t0 [s]: time of ``start`` (plan times are t0 + k dt).
     weights: optional (w_path, w_input, w_rate) overriding the config's.
     """
 

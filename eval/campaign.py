@@ -700,7 +700,7 @@ def _describe(land: LandConfig) -> dict:
             "navigation": land.navigation.preset, "wind_mean_mps": float(np.linalg.norm(land.wind.mean_W)),
             "target_estimate": land.target_estimate, "faults": "+".join(land.faults.enabled_names) or "none",
             "platform_link": "cooperative" if land.platform_link.enabled else "none",
-            "gimbal_pointing": land.gimbal.pointing}
+            "gimbal_pointing": land.gimbal.pointing, "wind_estimate": "on" if land.wind_estimate.enabled else "off"}
 
 
 #: The fault counts of metrics.json (eval/land.py) that the tables carry (zero with faults off).
@@ -730,6 +730,7 @@ def _metric_columns(m: dict | None) -> dict:
             "relative_position_rmse_m": m.get("relative_position_rmse_m"),
             "estimator_speed_rmse_mps": m.get("estimator_speed_rmse_mps"),
             "own_position_rmse_m": m.get("own_position_rmse_m"),
+            "wind_estimate_rmse_mps": m.get("wind_estimate_rmse_mps"),
             "nees_mean": m.get("nees_mean"), "nees_pos_mean": m.get("nees_pos_mean"), "nis_mean": m.get("nis_mean"),
             "plans": m.get("plans"), "plans_failed": m.get("plans_failed"),
             **{k: m.get(k) for k in FAULT_METRICS}}

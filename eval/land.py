@@ -156,6 +156,9 @@ def landing_metrics(cfg: LandConfig, res: LoopResult, camera_label: str) -> dict
         "target_estimate": ("ekf" if cfg.target_estimate == "ekf"
                             else "truth (TRUE platform state given to the controllers; an idealisation)"),
         "gimbal_pointing": cfg.gimbal.pointing,
+        "wind_estimate": "on" if cfg.wind_estimate.enabled else "off",
+        "wind_estimate_rmse_mps": _rmse([math.hypot(r.wind_est_x - r.wind_x, r.wind_est_y - r.wind_y)
+                                         for r in res.rows if not math.isnan(r.wind_est_x)]),
         "landed": landed, "status": res.status, "reason": why,
         "time_to_land_s": res.t_end if res.status == "touchdown" else None,
         "sim_time_s": res.t_end, "wall_time_s": res.wall_s,
@@ -373,7 +376,9 @@ def format_metrics(m: dict) -> str:
              f"  detections {m['detections']}/{m['camera_frames']} frames ({100 * m['detection_rate']:.0f}%), "
              f"lost target {m['lost_target_count']}x, EKF resets {m['ekf_resets']}"]
     lines.append(f"  navigation: {m['navigation']}; own-state RMSE: position {_num(m['own_position_rmse_m'], 3)} m, "
-                 f"velocity {_num(m['own_velocity_rmse_mps'], 3)} m/s")
+                 f"velocity {_num(m['own_velocity_rmse_mps'], 3)} m/s"
+                 + (f"; wind estimate RMSE {m['wind_estimate_rmse_mps']:.2f} m/s"
+                    if m.get("wind_estimate_rmse_mps") is not None else ""))
     if m.get("estimator_position_rmse_m") is not None:
         lines.append(f"  target estimate RMSE: position {m['estimator_position_rmse_m']:.3f} m (world), "
                      f"{_num(m['relative_position_rmse_m'], 3)} m (relative to the quadrotor), "

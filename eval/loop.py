@@ -64,6 +64,7 @@ from ..control.gimbal import look_command
 from ..control.mission import Transition
 from ..control.pid import STOPPED_MPS
 from ..control.planner import Plan
+from ..control.wind import WindEstimateConfig, WindEstimator
 from ..detector.pipeline import DetectorConfig, parse_variant
 from ..estimation.acceleration import AccelerationConfig, AlongTrackAcceleration, KinematicAcceleration
 from ..estimation.chain import GimbalAngles, GimbalMount, tag_position_W
@@ -194,6 +195,7 @@ class LandConfig:
     mission: MissionConfig = field(default_factory=MissionConfig)
     tracking: PositionControllerConfig = field(default_factory=PositionControllerConfig)
     landing: LandingConfig = field(default_factory=LandingConfig)
+    wind_estimate: WindEstimateConfig = field(default_factory=WindEstimateConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     start_offset: tuple[float, float, float] = param((-2.0, 0.0, 5.0), doc="quadrotor start relative to the tag in P [m] (behind, left, above); "
                                                      "the down-looking camera must see the tag from here")
@@ -318,7 +320,9 @@ class LogRow:
     own-state (navigation) estimate ``nav_*``, the target estimate's NEES (7-state and
     3-D position, in the navigation frame; NaN without an EKF estimate), the navigation's
     reported position std ``nav_sigma_*`` [m], ``gnss_ok`` (0 during a GNSS outage) and the
-    gimbal's true look angle ``gimbal_look_deg`` [deg] (positive forward; 0 for a nadir gimbal)."""
+    gimbal's true look angle ``gimbal_look_deg`` [deg] (positive forward; 0 for a nadir gimbal),
+    the true horizontal wind at the vehicle ``wind_x, wind_y`` [m/s] and the autopilot's
+    estimate of it ``wind_est_x, wind_est_y`` (NaN without the estimate, ``[wind_estimate]``)."""
 
     t: float
     mode: str
@@ -359,6 +363,10 @@ class LogRow:
     nav_sigma_z: float = math.nan
     gnss_ok: int = 1
     gimbal_look_deg: float = 0.0
+    wind_x: float = 0.0
+    wind_y: float = 0.0
+    wind_est_x: float = math.nan
+    wind_est_y: float = math.nan
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -545,6 +553,10 @@ class ClosedLoop:
         self.planner = planner if planner is not None else Planner(cfg.planner)
         self.mission = Mission(cfg.mission)
         self.tracker = PositionController(cfg.tracking)
+        # the autopilot's wind estimate (flight software: the navigation and its own commands)
+        self.wind_est = (WindEstimator(cfg.wind_estimate, cfg.tracking.drag_xy, cfg.tracking.drag_quad_xy)
+                         if cfg.wind_estimate.enabled else None)
+        self.wind_W: np.ndarray | None = None
         self.wind = _plant.Wind(cfg.wind, rng_wind)
         self.dt = 1.0 / cfg.rates.physics_hz
         self.n_ctrl, self.n_cam, self.n_ekf = (cfg.rates.ticks(r) for r in
@@ -629,12 +641,14 @@ class ClosedLoop:
         """The gear met a surface: the contact physics decides how it ends (the thrust
         goes to what the landing controller commands on contact, the wind is held)."""
         cfg = self.cfg
-        wind_W = self.wind.velocity_W
-        if self.gusts is not None:
-            wind_W = wind_W + self.gusts.velocity_W(self.t)
         return _contact.settle(self.q, self.ps, cfg.scenario.platform.motion, cfg.scenario.platform, cfg.plant,
-                               cfg.touchdown, wind_W, cfg.landing.contact_thrust_accel(cfg.plant.g),
+                               cfg.touchdown, self.true_wind_W(), cfg.landing.contact_thrust_accel(cfg.plant.g),
                                cfg.landing.contact_ramp_s)
+
+    def true_wind_W(self) -> np.ndarray:
+        """The TRUE wind (3,) [m/s] at the vehicle now (turbulence and discrete gusts included)."""
+        wind_W = self.wind.velocity_W
+        return wind_W + self.gusts.velocity_W(self.t) if self.gusts is not None else wind_W
 
     def sense(self, t: float, gimbal: _plant.GimbalState | None = None) -> CameraFrame:
         """Capture the frame at ``t`` from the true world (``gimbal``: the joints' true state
@@ -816,17 +830,20 @@ class ClosedLoop:
     def _plan(self, t: float, target: TargetState) -> None:
         cfg, q = self.cfg, self.own
         if self.land is None:
-            plan = self.planner.plan(landing_request(t, q.p_W, q.v_W, target, cfg.landing, self.planner.cfg))
+            plan = self.planner.plan(landing_request(t, q.p_W, q.v_W, target, cfg.landing, self.planner.cfg,
+                                                     wind_W=self.wind_W))
             self.plans.append(plan)
             if plan.success:
                 # The tracker's integral (the wind and drag it was holding off) carries over.
                 self.plan, self.last_plan_t = plan, t
                 self.land = LandingController(plan, cfg.landing, integral_accel=self.tracker.integral_accel(),
-                                              gear_height=cfg.touchdown.gear_height)
+                                              gear_height=cfg.touchdown.gear_height,
+                                              feet_B=_contact.feet_B(cfg.touchdown))
             else:  # keep tracking (hovering over the target) and try again next tick
                 self.events.append(LoopEvent(t, "plan failed, tracking instead", plan.reason))
         elif t - self.last_plan_t >= cfg.replan_every_s and t < self.plan.t_end - cfg.replan_stop_s:
-            req = landing_request(t, q.p_W, q.v_W, target, cfg.landing, self.planner.cfg, horizon=self.plan.t_end - t)
+            req = landing_request(t, q.p_W, q.v_W, target, cfg.landing, self.planner.cfg, horizon=self.plan.t_end - t,
+                                  wind_W=self.wind_W)
             new = self.planner.replan(req, self.plan)
             self.plans.append(new)
             if new.success:
@@ -840,8 +857,10 @@ class ClosedLoop:
         """The landing controller on its plan, else tracking (or the search when lost)."""
         dt_c = 1.0 / self.cfg.rates.control_hz
         q = self.own
+        if self.wind_est is not None:   # over the last control step, under the command held over it
+            self.wind_W = self.wind_est.update(dt_c, q.v_W, q.R_WB, self.cmd.thrust)
         if d.mode == "land" and self.land is not None and d.target is not None:
-            cmd, _, e = self.land.update(d.t, dt_c, q.p_W, q.v_W, d.target)
+            cmd, _, e = self.land.update(d.t, dt_c, q.p_W, q.v_W, d.target, q.R_WB, wind_W=self.wind_W)
             self.err = float(np.linalg.norm(e))
             self.look_cmd = look_command(q.p_W, q.yaw, d.target.p_W, self.cfg.gimbal)
             return cmd
@@ -849,7 +868,7 @@ class ClosedLoop:
             self.tracker.preload(self.land.integral_accel())   # the disturbance it learnt, handed back
             self.land = None  # a go-around or recovery re-plans from scratch next time
         p_ref, v_ref, a_ff, yaw = self._tracking_reference(d)
-        cmd, _ = self.tracker.update(dt_c, q.p_W, q.v_W, p_ref, v_ref, a_ff, yaw=yaw)
+        cmd, _ = self.tracker.update(dt_c, q.p_W, q.v_W, p_ref, v_ref, a_ff, yaw=yaw, wind_W=self.wind_W)
         # the gimbal at the estimate, else at the search's prediction (p_ref is over it)
         aim = d.target.p_W if d.target is not None else (p_ref[0], p_ref[1], self.last_target[1].p_W[2])
         self.look_cmd = look_command(q.p_W, q.yaw, aim, self.cfg.gimbal)
@@ -920,7 +939,13 @@ class ClosedLoop:
                                 float(np.linalg.norm(q.p_W - [ps.x, ps.y, self.tag_z])), self.err, *e,
                                 own.p_W[0], own.p_W[1], own.p_W[2], own.v_W[0], own.v_W[1], own.v_W[2],
                                 own.rpy[0], own.rpy[1], own.rpy[2], *self._nees(est),
-                                *self._nav_sigma(own), int(own.gnss_ok), math.degrees(self.look)))
+                                *self._nav_sigma(own), int(own.gnss_ok), math.degrees(self.look), *self._winds()))
+
+    def _winds(self) -> tuple[float, float, float, float]:
+        """(true wind x, y, estimated x, y) [m/s] for the log (NaN estimate without one)."""
+        w = self.true_wind_W()
+        e = self.wind_W if self.wind_W is not None else (math.nan, math.nan)
+        return float(w[0]), float(w[1]), float(e[0]), float(e[1])
 
     @staticmethod
     def _nav_sigma(own: NavState) -> tuple[float, float, float]:

@@ -69,3 +69,45 @@ def test_a_partial_level_off_keeps_its_tilt_limit(plan_14):
     cfg = LandingConfig(level_lead_s=0.15, level_tilt_deg=10.0)
     _, cmd, _, _, _ = _command(plan_14, cfg, 0.05)
     assert cmd.tilt == pytest.approx(math.radians(10.0), abs=1e-9)
+
+
+def test_the_lowest_foot_of_a_leaning_vehicle_predicts_the_contact(plan_14):
+    # leaning 20 deg forward, the front feet (0.16 m ahead, 0.2 m down) are 4.3 cm lower than
+    # level: at 10 cm of gear height and 0.5 m/s the level feet predict 0.20 s, the front feet 0.115 s
+    from alight.scenes.contact import TouchdownConfig, feet_B
+    cfg = LandingConfig(level_lead_s=0.15)
+    ctl = LandingController(plan_14, cfg, gear_height=0.2, feet_B=feet_B(TouchdownConfig()))
+    target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
+    p, v = np.array([0.0, 0.0, 0.5 + 0.2 + 0.1]), np.array([14.0, 0.0, -0.5])
+    lean = np.array([[math.cos(0.349), 0.0, math.sin(0.349)], [0.0, 1.0, 0.0], [-math.sin(0.349), 0.0, math.cos(0.349)]])
+    assert ctl.contact_in(p, v, target) == pytest.approx(0.2, abs=1e-9)
+    assert ctl.contact_in(p, v, target, lean) == pytest.approx((0.1 - (0.16 * math.sin(0.349) + 0.2 * math.cos(0.349) - 0.2)) / 0.5, abs=1e-9)
+    assert not ctl.levelling(p, v, target) and ctl.levelling(p, v, target, lean)
+
+
+def test_the_reference_leads_by_what_the_level_off_will_lose(plan_14):
+    # a 14 m/s deck in a 5 m/s headwind: 19 m/s of air, the compensated drag (0.13 + 0.0086 * 19)
+    # * 19 = 5.58 m/s^2; over a 0.15 s level-off with a 0.1 s attitude lag the vehicle loses
+    # 5.58 * 0.0723 = 0.40 m/s and 5.58 * 0.0040 = 2.2 cm: the reference leads by both once
+    # the level-off is within its ramp, not before
+    cfg = LandingConfig(level_lead_s=0.15, level_compensate=True, level_ramp_s=0.5)
+    ctl = LandingController(plan_14, cfg, gear_height=0.2)
+    target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
+    v, wind = np.array([14.0, 0.0, -0.5]), np.array([-5.0, 0.0, 0.0])
+    a_d = (0.13 + 0.0086 * 19.0) * 19.0
+    e = -math.expm1(-1.5)
+    for height, share in ((0.5, 0.0), (0.2, 1.0 - (0.4 - 0.15) / 0.5), (0.1, 0.9), (0.07, 1.0)):
+        dp, dv = ctl.level_lead(np.array([0.0, 0.0, 0.7 + height]), v, target, wind_W=wind)
+        np.testing.assert_allclose(dv, [share * a_d * (0.15 - 0.1 * e), 0.0, 0.0], atol=1e-9)
+        np.testing.assert_allclose(dp, [share * a_d * (0.5 * 0.15 ** 2 - 0.015 + 0.01 * e), 0.0, 0.0], atol=1e-9)
+    # still air: the lead of the drag at 14 m/s only
+    dv_still = ctl.level_lead(np.array([0.0, 0.0, 0.77]), v, target)[1]
+    assert dv_still[0] == pytest.approx((0.13 + 0.0086 * 14.0) * 14.0 * (0.15 - 0.1 * e), rel=1e-9)
+    # in the command: the reference moves ahead by dp (the error the controller returns)
+    t = plan_14.t_end
+    tgt = TargetState((14.0 * t, 0.0, 0.5), 0.0, 14.0)
+    p = np.array([14.0 * t, 0.0, 0.8])
+    plain = LandingController(plan_14, dataclasses.replace(cfg, level_compensate=False), gear_height=0.2)
+    e_plain = plain.update(t, 0.02, p, v, tgt, wind_W=wind)[2]
+    e_lead = ctl.update(t, 0.02, p, v, tgt, wind_W=wind)[2]
+    np.testing.assert_allclose(e_lead - e_plain, ctl.level_lead(p, v, tgt, wind_W=wind)[0], atol=1e-12)

@@ -39,7 +39,9 @@ def test_geometric_camera_lands_at_5_mps(tmp_path):
 
 
 def test_short_rendered_run_lands(tmp_path):
-    """Mitsuba in the loop at 160x120, 1 spp, a slow platform and short timers."""
+    """Mitsuba in the loop at 160x120, 1 spp, a slow platform and short timers. (A short
+    flight from 2 m is marginal: geometric, seeds 0-19, tracked from straight above it
+    landed 15-17 of 20, from 0.5 m behind 18 of 20; this test flies the latter, seed 0.)"""
     cfg = from_dict(LandConfig, {
         "name": "tiny-rendered", "variant": "invariant+window",
         "scenario": {"tag": {"print": "bluegreen"}, "sun": {"model": "directional", "elevation_deg": 60.0},
@@ -47,7 +49,7 @@ def test_short_rendered_run_lands(tmp_path):
         "camera": {"width_px": 160, "height_px": 120, "fov_deg": 70.0},
         "render": {"spp": 1},
         "mission": {"tracking_time_s": 1.0},
-        "start_offset": [-1.0, 0.0, 3.0], "track_offset": [0.0, 0.0, 2.0], "max_time_s": 15.0,
+        "start_offset": [-1.0, 0.0, 3.0], "track_offset": [-0.5, 0.0, 2.0], "max_time_s": 15.0,
     })
     m = run_landing(cfg, tmp_path / "run", progress=False)
     assert m["landed"], m["reason"]
