@@ -77,8 +77,9 @@ class LandingConfig:
                                       "fraction of their forward thrust; DART publishes no number)")
     level_lead_s: float = param(0.15, ge=0.0, le=2.0,
                                 doc="[s] level off this long before the predicted contact: the tilt is "
-                                    "limited to 0 once the gear's height above the deck, over the descent "
-                                    "speed, is below it (DART's 'level just before touchdown', Tunney et al. "
+                                    "limited to 0 once the lowest foot's height above the deck (the gear under "
+                                    "the reported attitude), over the descent speed, is below it (DART's 'level "
+                                    "just before touchdown', Tunney et al. "
                                     "2025: all feet meet the deck together; latched for the attempt; 0: land at "
                                     "the flight tilt)")
     level_tilt_deg: float = param(0.0, ge=0.0, lt=90.0,
@@ -225,7 +226,7 @@ class LandingController:
         """Whether contact is predicted within ``level_lead_s``: the lowest foot's height above
         the deck (own estimate minus the target's height; the feet turned by the attitude
         ``R_WB`` (3, 3) when given: a vehicle leaning 20 deg forward brings its front feet
-        4.5 cm lower than level) over the descent speed relative to the deck (at least 0.1
+        4.3 cm lower than level) over the descent speed relative to the deck (at least 0.1
         m/s, so a hover just above it levels too)."""
         lead = self.cfg.level_lead_s
         return lead > 0.0 and self.contact_in(p_W, v_W, target, R_WB) <= lead

@@ -324,11 +324,13 @@ def attitude_from_acceleration(a_W, yaw: float, v_W=(0.0, 0.0, 0.0),
                                cfg: PositionControllerConfig = PositionControllerConfig(),
                                max_tilt: float | None = None) -> AttitudeCommand:
     """Attitude-and-thrust command producing acceleration ``a_W`` (3,) [m/s^2] at
-    velocity ``v_W`` (3,) [m/s] (drag compensated) with heading ``yaw`` [rad].
+    velocity ``v_W`` (3,) [m/s] (drag compensated: the air velocity where the wind is
+    estimated, :class:`PositionController`) with heading ``yaw`` [rad].
 
     The thrust vector ``t = a + g e_z + D(v) v`` (the drag in world axes, linear plus
     quadratic: ``D(v) = diag(c_xy + q_xy |v_xy|, same, c_z + q_z |v_z|)``; the plant's drag
-    acts in body axes and on the air speed, which the flight software does not know), kept at least ``thrust_min`` up and
+    acts in body axes and on the true air speed, which the flight software knows only as
+    its wind estimate, :mod:`alight.control.wind`), kept at least ``thrust_min`` up and
     its tilt limited to ``max_tilt`` [rad] (default ``cfg.max_tilt_deg``), gives roll
     and pitch by :func:`alight.scenes.quadrotor.thrust_attitude` (``yaw`` is the
     Z-Y-X Euler yaw, as the plant holds it); its norm is limited to ``thrust_max``.
