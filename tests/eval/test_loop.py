@@ -742,3 +742,37 @@ def test_a_cooperative_platforms_reports_give_the_controllers_its_braking():
     assert m_on["platform_link"].startswith("cooperative") and m_on["platform_reports_sent"] >= 80
     assert 0 <= m_on["platform_reports_lost"] < 0.15 * m_on["platform_reports_sent"]
     assert m_off["platform_link"].startswith("none") and "platform_reports_sent" not in m_off
+
+
+def _headwind_config(estimate: bool) -> LandConfig:
+    """10 m/s behind a platform in a steady 5 m/s headwind (no turbulence), geometric camera."""
+    return from_dict(LandConfig, {
+        "name": "headwind", "camera_mode": "geometric", "max_time_s": 7.0,
+        "scenario": {"platform": {"motion": {"speed": 10.0}}},
+        "wind": {"mean_W": [-5.0, 0.0, 0.0]}, "wind_estimate": {"enabled": estimate}})
+
+
+def test_the_wind_estimate_holds_the_tracking_set_point_in_a_headwind():
+    # the drag of 15 m/s of air against 0.22 g compensated on the ground speed: the tracker
+    # trails its set-point (0.5 m behind the tag) until the integral catches up; compensated
+    # on the estimated air speed it does not. Same seed, same world: only the estimate differs.
+    # Measured, seeds 0-2: the true lag while tracking a median 0.00-0.07 m with the estimate,
+    # 0.24-0.32 m without; the error over the first 2 s 0.11-0.18 against 0.45-0.49 m.
+    runs = {}
+    for estimate in (True, False):
+        res = ClosedLoop(_headwind_config(estimate)).run()
+        track = [r for r in res.rows if r.mode == "track"]
+        assert len(track) > 150, f"estimate={estimate}: too little tracking to compare"
+        lag = float(np.median([(r.x - r.target_x) + 0.5 for r in track]))   # straight road along +x
+        runs[estimate] = (res, lag, float(np.median([r.error for r in track[:100]])))
+    res = runs[True][0]
+    late = [r for r in res.rows if r.t > 3.0]
+    # the estimate (logged beside the true wind) within 0.8 m/s of the steady 5 m/s headwind
+    # (the drag models' mismatch: control.wind's tests); sideways the navigation's roll bias
+    # (0.5 deg std) is explained as ~1 m/s of crosswind (0 with perfect navigation)
+    assert np.median([r.wind_est_x for r in late]) == pytest.approx(-5.0, abs=0.8)
+    assert np.median([abs(r.wind_est_y) for r in late]) < 1.5
+    assert all(r.wind_x == -5.0 for r in res.rows)
+    assert abs(runs[True][1]) < 0.12 and runs[False][1] < -0.2, (runs[True][1:], runs[False][1:])
+    assert runs[True][2] < 0.25 and runs[False][2] > 0.35
+    assert all(math.isnan(r.wind_est_x) for r in runs[False][0].rows)
