@@ -219,6 +219,11 @@ class LandConfig:
                                                     "re-acquisitions after a 4 s gap that the default makes "
                                                     "(bench/RESULTS.md 2026-12-22)")
     replan_every_s: float = param(0.5, gt=0.0, doc="re-plan period while landing [s] (warm-started SQP)")
+    plan_retry_s: float = param(0.25, ge=0.0, le=30.0,
+                                doc="[s] after a failed landing plan (the tracker keeps flying), try the next one "
+                                    "this much later, not at the next control tick: where no plan is feasible "
+                                    "(a platform faster than the airframe can land on) a cold solve every tick "
+                                    "cost seconds of wall time a second of flight (chosen; 0: every tick)")
     replan_stop_s: float = param(0.5, ge=0.0, le=30.0,
                                  doc="[s] no re-plan within this long of the plan's end: a re-plan over the last "
                                      "fraction of a second must meet the fixed end state in that time, and its "
@@ -581,6 +586,7 @@ class ClosedLoop:
         self.land: LandingController | None = None
         self.plan: Plan | None = None
         self.last_plan_t = -1e9
+        self.plan_failed_t = -1e9   # the last failed first plan (plan_retry_s)
         self.err = math.nan
         self.det_since_ctrl = False     # a measurement arrived since the last control tick
         self.last_target: tuple[float, TargetState] | None = None   # for the search when lost
@@ -830,6 +836,8 @@ class ClosedLoop:
     def _plan(self, t: float, target: TargetState) -> None:
         cfg, q = self.cfg, self.own
         if self.land is None:
+            if t - self.plan_failed_t < cfg.plan_retry_s - 1e-9:
+                return
             plan = self.planner.plan(landing_request(t, q.p_W, q.v_W, target, cfg.landing, self.planner.cfg,
                                                      wind_W=self.wind_W))
             self.plans.append(plan)
@@ -839,7 +847,8 @@ class ClosedLoop:
                 self.land = LandingController(plan, cfg.landing, integral_accel=self.tracker.integral_accel(),
                                               gear_height=cfg.touchdown.gear_height,
                                               feet_B=_contact.feet_B(cfg.touchdown))
-            else:  # keep tracking (hovering over the target) and try again next tick
+            else:  # keep tracking (hovering over the target) and try again plan_retry_s later
+                self.plan_failed_t = t
                 self.events.append(LoopEvent(t, "plan failed, tracking instead", plan.reason))
         elif t - self.last_plan_t >= cfg.replan_every_s and t < self.plan.t_end - cfg.replan_stop_s:
             req = landing_request(t, q.p_W, q.v_W, target, cfg.landing, self.planner.cfg, horizon=self.plan.t_end - t,

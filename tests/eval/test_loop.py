@@ -776,3 +776,22 @@ def test_the_wind_estimate_holds_the_tracking_set_point_in_a_headwind():
     assert abs(runs[True][1]) < 0.12 and runs[False][1] < -0.2, (runs[True][1:], runs[False][1:])
     assert runs[True][2] < 0.25 and runs[False][2] > 0.35
     assert all(math.isnan(r.wind_est_x) for r in runs[False][0].rows)
+
+
+def test_a_failed_landing_plan_is_retried_after_plan_retry_s_not_every_tick():
+    # A plan bound of 5 deg cannot hold 14 m/s against the drag (20 deg): every landing
+    # plan fails, the tracker keeps flying, and the next try comes plan_retry_s later.
+    from alight.config import replace_path
+
+    base = replace_path(load_scenario("fast-geometric"), "planner.theta_max_deg", 5.0)
+    for retry in (0.25, 0.5):
+        cfg = replace_path(replace_path(base, "plan_retry_s", retry), "max_time_s", 8.5)
+        res = ClosedLoop(cfg).run()
+        t_land = next(tr.t for tr in res.transitions if tr.to_mode == "land")
+        tries = [e.t for e in res.events if e.event == "plan failed, tracking instead"]
+        assert res.plans and not any(p.success for p in res.plans) and len(tries) == len(res.plans)
+        assert tries[0] == pytest.approx(t_land, abs=1e-9)
+        gaps = np.diff(tries)
+        # control ticks are 0.02 s: each gap is the retry interval rounded up to a tick
+        assert np.all(gaps >= retry - 1e-9) and np.all(gaps < retry + 0.02 + 1e-9), (retry, gaps)
+        assert len(tries) == pytest.approx((res.t_end - t_land) / retry, abs=1.5), (retry, len(tries))
