@@ -2,9 +2,9 @@
 
 A plan bound of 5 deg (``planner.theta_max_deg``) cannot hold the fast-geometric
 scenario's 14 m/s against the drag (a 20 deg lean), so every landing plan fails and the
-tracker keeps flying: a cold Ipopt solve that fails takes ~0.4 s, and tried at every
-control tick (``plan_retry_s = 0``, the behaviour before it existed) it costs most of the
-flight's wall time. Prints both runs' failed plans and wall time and their ratio, measured
+tracker keeps flying: a cold Ipopt solve that fails takes ~0.06 s on an idle core (more
+under load), and tried at every control tick (``plan_retry_s = 0``, the behaviour before
+it existed) it costs most of the flight's wall time. Prints both runs' failed plans and wall time and their ratio, measured
 in the same run. ``python bench/bench_plan_retry.py [--retry 0.25] [--seconds 10]``
 """
 
