@@ -24,6 +24,9 @@ into it (true -1.2, -2.4, -3.0, -6.0 m/s^2) over 20 seeds, per jerk intensity.
     .venv/bin/python bench/bench_acceleration.py [--sigma 0.03] [--seconds 60] [--jerk 1,3,10,30] [--snap 10,30,100]
 
 ``--snap``: the constant-jerk filter (``kinematic_order = 3``) at these snap intensities beside them.
+``--models``: the kinematic filter (q_j 10) weighed by the probability that the platform
+accelerates at all (``model_weighting``) beside the others, in both tables. ``--hold``:
+the blind prediction's length [s] (0.5).
 """
 
 from __future__ import annotations
@@ -78,7 +81,7 @@ def _run(profile: str, seconds: float, sigma: float, estimators: dict, seed: int
     return out
 
 
-def _estimators(jerks, snaps=()):
+def _estimators(jerks, snaps=(), models=False):
     def window():
         w = AlongTrackAcceleration(AccelerationConfig())
         return lambda t, est, z, var, a_true: (w.update(t, est.v), None)
@@ -100,18 +103,26 @@ def _estimators(jerks, snaps=()):
 
     for q in snaps:
         make[f"kinematic order 3 q_s={q:g}"] = (lambda q=q: constant_jerk(q))
+
+    def weighted():
+        k = KinematicAcceleration(AccelerationConfig(method="kinematic", model_weighting=True))
+        return lambda t, est, z, var, a_true: (k.add(t, z, est.theta, var), None)
+
+    if models:
+        make["kinematic q_j=10, weighted"] = weighted
     return make
 
 
-def _onset(jerks, sigma: float, seeds: int = 20, snaps=()) -> None:
+def _onset(jerks, sigma: float, seeds: int = 20, snaps=(), models=False) -> None:
     print(f"braking onset (jerk -3 m/s^3 from 10 m/s), sigma {sigma} m, {seeds} seeds: mean estimate [m/s^2]")
     print(f"{'jerk_psd':>8s} {'+0.4 s (-1.2)':>14s} {'+0.8 s (-2.4)':>14s} {'+1.0 s (-3.0)':>14s} {'+2.0 s (-6.0)':>14s}")
-    for order, q in [(2, q) for q in jerks] + [(3, q) for q in snaps]:
+    for order, q in [(2, q) for q in jerks] + [(3, q) for q in snaps] + ([(-2, 10.0)] if models else []):
         got = []
         for seed in range(seeds):
             rng = np.random.default_rng(seed)
             k = KinematicAcceleration(AccelerationConfig(method="kinematic", jerk_psd=q, max_abs_mps2=50.0,
-                                                         kinematic_order=order, snap_psd=q))
+                                                         kinematic_order=abs(order), snap_psd=q,
+                                                         model_weighting=order < 0))
             at = {}
             for i in range(141):
                 t = 0.05 * i
@@ -119,7 +130,7 @@ def _onset(jerks, sigma: float, seeds: int = 20, snaps=()) -> None:
                 at[i] = k.add(t, np.array([s, 0.0, 0.5]) + rng.normal(0.0, sigma, 3), 0.0, sigma ** 2)
             got.append([at[108], at[116], at[120], at[140]])
         m = np.mean(got, axis=0)
-        name = f"{q:g}" if order == 2 else f"snap {q:g}"
+        name = {2: f"{q:g}", 3: f"snap {q:g}"}.get(order, f"{q:g} wtd")
         print(f"{name:>8s} {m[0]:14.2f} {m[1]:14.2f} {m[2]:14.2f} {m[3]:14.2f}")
 
 
@@ -130,28 +141,30 @@ def main():
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--jerk", default="1,3,10,30", help="kinematic jerk intensities [m^2/s^5] to try")
     ap.add_argument("--snap", default="", help="order-3 (constant-jerk) snap intensities [m^2/s^7] to try")
+    ap.add_argument("--models", action="store_true", help="also the model-weighted kinematic filter (q_j 10)")
+    ap.add_argument("--hold", type=float, default=0.5, help="[s] the blind prediction's length")
     args = ap.parse_args()
     jerks = [float(x) for x in args.jerk.split(",")]
     snaps = [float(x) for x in args.snap.split(",") if x]
-    make = _estimators(jerks, snaps)
+    make = _estimators(jerks, snaps, args.models)
     rows = {}
     for profile in ("stop-and-go", "straight"):
         agg = {k: ([], [], [], []) for k in make}
         for seed in range(args.seeds):
-            out = _run(profile, args.seconds, args.sigma, {k: f() for k, f in make.items()}, seed)
+            out = _run(profile, args.seconds, args.sigma, {k: f() for k, f in make.items()}, seed, args.hold)
             for k in make:
                 for i in range(4):
                     agg[k][i].extend(out[k][i])
         rows[profile] = agg
     rms = lambda x: math.sqrt(float(np.mean(np.square(x)))) if len(x) else float("nan")   # noqa: E731
     print(f"measurements at 20 Hz, sigma {args.sigma} m, {args.seeds} x {args.seconds:g} s; stop-and-go 10 m/s, 8 s")
-    print(f"{'estimator':26s} {'a rmse':>7s} {'hold 0.5 s m':>12s} {'speed m/s':>9s} | straight: {'a rmse':>7s} "
+    print(f"{'estimator':26s} {'a rmse':>7s} {f'hold {args.hold:g} s m':>12s} {'speed m/s':>9s} | straight: {'a rmse':>7s} "
           f"{'hold m':>7s} {'nonzero':>7s}")
     for k in make:
         sg, st = rows["stop-and-go"][k], rows["straight"][k]
         print(f"{k:26s} {rms(sg[0]):7.3f} {rms(sg[1]):12.3f} {rms(sg[2]):9.3f} |           {rms(st[0]):7.3f} "
               f"{rms(st[1]):7.3f} {float(np.mean(st[3])):7.3f}")
-    _onset(jerks, args.sigma, snaps=snaps)
+    _onset(jerks, args.sigma, snaps=snaps, models=args.models)
 
 
 if __name__ == "__main__":

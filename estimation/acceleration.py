@@ -71,6 +71,21 @@ class AccelerationConfig:
                                               "posterior standard deviations of 0 reads as 0 (0: none; that std "
                                               "grows with jerk_psd and is no noise floor: at 2 a stop-and-go "
                                               "braking onset reads 0; chosen 0, bench/RESULTS.md)")
+    model_weighting: bool = param(True,
+                                  doc="'kinematic': weigh the filtered acceleration by the probability that the "
+                                      "platform accelerates at all, against a constant-speed model run beside it "
+                                      "on the same measurements (their innovations' likelihoods, a two-state "
+                                      "Markov chain between them: KinematicAcceleration.model_probability): its "
+                                      "posterior noise (~0.5 m/s^2 RMS at 1 cm) is no longer held over a blind "
+                                      "descent as if the platform accelerated (on since 2026-12-22; the tiny "
+                                      "rendered flight at 0.5 m/s landed 24 -> 29 of 30, bench/RESULTS.md); "
+                                      "False: always kept, the behaviour before")
+    constant_speed_psd: float = param(0.05, gt=0.0, le=1e3,
+                                      doc="[m^2/s^3] model_weighting: intensity of the white acceleration of the "
+                                          "constant-speed model (a car holding its speed; chosen)")
+    model_switch_rate_hz: float = param(0.4, gt=0.0, le=100.0,
+                                        doc="[1/s] model_weighting: the rate at which the platform switches between "
+                                            "holding its speed and accelerating (chosen: 0.02 a measurement at 20 Hz)")
     initial_sigma_mps2: float = param(3.0, gt=0.0, le=50.0,
                                       doc="[m/s^2] 'kinematic': the acceleration's prior std at a (re)start "
                                           "(chosen: about the most a stop-and-go platform does, 0.4 g)")
@@ -193,6 +208,9 @@ class KinematicAcceleration:
         n = self.cfg.kinematic_order + 1
         self._x = np.zeros(n)      # [s, v, a] (order 2) or [s, v, a, j] (order 3)
         self._P = np.zeros((n, n))
+        self._cv_x = np.zeros(2)   # the constant-speed model's [s, v] (model_weighting)
+        self._cv_P = np.zeros((2, 2))
+        self.model_probability = 1.0 if not self.cfg.model_weighting else 0.5   # P(accelerating)
 
     def add(self, t: float, z_W, theta: float, var: float) -> float:
         cfg = self.cfg
@@ -206,15 +224,48 @@ class KinematicAcceleration:
             n = cfg.kinematic_order + 1
             self._x = np.zeros(n)
             self._P = np.diag([var, 1e4, cfg.initial_sigma_mps2 ** 2, 10.0 ** 2][:n])   # (jerk: 10 m/s^3)
+            self._cv_x, self._cv_P = np.zeros(2), np.diag([var, 1e4])
             return self.value
         self._s += math.cos(theta) * (zx - self._z[0]) + math.sin(theta) * (zy - self._z[1])
-        self._predict(t - self._t)
-        self._update(self._s, var)
+        dt = t - self._t
+        self._predict(dt)
+        ll_acc = self._update(self._s, var)
+        if cfg.model_weighting:
+            self._weigh(dt, ll_acc, self._constant_speed_step(dt, self._s, var))
         self._t, self._z = t, (zx, zy)
         a, sd = float(self._x[2]), math.sqrt(max(float(self._P[2, 2]), 0.0))
+        a *= self.model_probability
         k = cfg.kinematic_significance
         self.value = 0.0 if abs(a) <= k * sd else max(-cfg.max_abs_mps2, min(cfg.max_abs_mps2, a))
         return self.value
+
+    def _constant_speed_step(self, dt: float, s_meas: float, var: float) -> float:
+        """The constant-speed model's predict and update (white acceleration of intensity
+        ``constant_speed_psd``); returns its innovation's log-likelihood."""
+        q = self.cfg.constant_speed_psd
+        F = np.array([[1.0, dt], [0.0, 1.0]])
+        x = F @ self._cv_x
+        P = F @ self._cv_P @ F.T + q * np.array([[dt ** 3 / 3.0, dt ** 2 / 2.0], [dt ** 2 / 2.0, dt]])
+        S = float(P[0, 0]) + var
+        r = s_meas - float(x[0])
+        K = P[:, 0] / S
+        self._cv_x = x + K * r
+        P = P - np.outer(K, P[0, :])
+        self._cv_P = 0.5 * (P + P.T)
+        return -0.5 * (r * r / S + math.log(2.0 * math.pi * S))
+
+    def _weigh(self, dt: float, ll_acc: float, ll_const: float) -> None:
+        """The probability that the platform accelerates: the two-state Markov chain's
+        prediction over ``dt`` (switching at ``model_switch_rate_hz``), then Bayes with the
+        two models' innovation log-likelihoods (an interacting-multiple-model filter's mode
+        probabilities, Bar-Shalom et al. 2001 sec. 11.6.6, without its state mixing: each
+        model keeps its own estimate)."""
+        p_sw = 0.5 * (1.0 - math.exp(-2.0 * self.cfg.model_switch_rate_hz * dt))
+        mu = self.model_probability
+        mu = (1.0 - p_sw) * mu + p_sw * (1.0 - mu)
+        la, lc = math.log(max(mu, 1e-300)) + ll_acc, math.log(max(1.0 - mu, 1e-300)) + ll_const
+        m = max(la, lc)
+        self.model_probability = math.exp(la - m) / (math.exp(la - m) + math.exp(lc - m))
 
     @property
     def speed(self) -> float | None:
@@ -239,13 +290,17 @@ class KinematicAcceleration:
         self._x = F @ self._x
         self._P = F @ self._P @ F.T + Q
 
-    def _update(self, s_meas: float, var: float) -> None:
-        """Joseph-form update on the track coordinate (H = [1, 0, ...])."""
+    def _update(self, s_meas: float, var: float) -> float:
+        """Joseph-form update on the track coordinate (H = [1, 0, ...]); returns the
+        innovation's log-likelihood (for model_weighting)."""
         P = self._P
-        K = P[:, 0] / (P[0, 0] + var)
-        self._x = self._x + K * (s_meas - self._x[0])
+        S = float(P[0, 0]) + var
+        r = s_meas - float(self._x[0])
+        K = P[:, 0] / S
+        self._x = self._x + K * r
         H = np.zeros(len(self._x))
         H[0] = 1.0
         IKH = np.eye(len(self._x)) - np.outer(K, H)
         P = IKH @ P @ IKH.T + var * np.outer(K, K)
         self._P = 0.5 * (P + P.T)
+        return -0.5 * (r * r / S + math.log(2.0 * math.pi * S))

@@ -159,3 +159,54 @@ def test_the_constant_jerk_filter_follows_a_braking_onset_without_the_constant_a
     assert abs(np.mean(a3s) + 2.4) < 0.2, np.mean(a3s)
     assert np.mean(a2s) > -2.4 + 0.4, np.mean(a2s)
     assert np.sqrt(np.mean(np.square(quiet3))) < np.sqrt(np.mean(np.square(quiet2)))
+
+
+def _track(weighting: bool, a_val: float, t_brake: float, seed: int, noise: float = 0.01):
+    """(t, true a, read a, model probability) at 20 Hz along a 30 deg heading from 10 m/s,
+    braking at ``a_val`` from ``t_brake`` on, 1 cm position noise."""
+    rng, th = np.random.default_rng(seed), np.radians(30.0)
+    est = _kin(model_weighting=weighting)
+    out = []
+    for k in range(200):
+        t = 0.05 * k
+        tb = max(0.0, t - t_brake)
+        s = 10.0 * t + 0.5 * a_val * tb * tb
+        z = np.array([s * np.cos(th), s * np.sin(th), 0.5]) + rng.normal(0.0, 0.01, 3)
+        a = est.add(t, z, th, noise ** 2)
+        out.append((t, a_val if t > t_brake else 0.0, a, est.model_probability))
+    return np.array(out)
+
+
+def test_model_weighting_quiets_the_phantom_acceleration_at_constant_speed_and_keeps_a_braking():
+    """The constant-acceleration filter reads its posterior noise (~0.5 m/s^2 RMS at a
+    constant 10 m/s, 1 cm noise, 20 Hz) as an acceleration, and a blind final descent holds
+    it for up to 2 s. Weighed by the probability that the platform accelerates at all
+    (against a constant-speed model on the same measurements): RMS under 0.15 m/s^2
+    (measured 0.05-0.07 over seeds 0-4, against 0.47-0.57 unweighted, asserted > 0.35), the
+    probability under 0.5 throughout (measured at most 0.27). A braking at 2 m/s^2 from
+    t = 4 s: from 1.5 s into it the read acceleration's mean error within 0.1 m/s^2 of the
+    unweighted filter's (measured +0.01..+0.03 against -0.01..+0.01), the probability over
+    0.6 (measured at least 0.73)."""
+    for seed in range(5):
+        flat = {w: _track(w, 0.0, 1e9, seed) for w in (False, True)}
+        rms = {w: float(np.sqrt(np.mean(o[o[:, 0] >= 2.0, 2] ** 2))) for w, o in flat.items()}
+        assert rms[True] < 0.15 and rms[False] > 0.35, (seed, rms)
+        assert flat[True][flat[True][:, 0] >= 2.0, 3].max() < 0.5
+        assert np.all(flat[False][:, 3] == 1.0)
+        late = {w: o[o[:, 0] >= 5.5] for w, o in ((w, _track(w, -2.0, 4.0, seed)) for w in (False, True))}
+        err = {w: float(np.mean(o[:, 2] - o[:, 1])) for w, o in late.items()}
+        assert abs(err[True] - err[False]) < 0.1 and abs(err[True]) < 0.1, (seed, err)
+        assert late[True][:, 3].min() > 0.6
+
+
+def test_model_probability_drifts_to_even_odds_without_evidence_and_resets():
+    """Equal likelihoods: the two-state Markov chain alone relaxes the probability towards
+    0.5 at twice the switch rate (exact: 0.5 + (mu0 - 0.5) exp(-2 rate t))."""
+    est = _kin(model_weighting=True, model_switch_rate_hz=0.4)
+    est.model_probability = 0.9
+    est._weigh(1.0, -3.0, -3.0)
+    assert est.model_probability == pytest.approx(0.5 + 0.4 * np.exp(-0.8), rel=1e-12)
+    est._weigh(0.05, 0.0, -50.0)                 # overwhelming evidence for accelerating
+    assert est.model_probability == pytest.approx(1.0, abs=1e-12)
+    est.reset()
+    assert est.model_probability == 0.5 and _kin(model_weighting=False).model_probability == 1.0

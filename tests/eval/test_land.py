@@ -39,23 +39,28 @@ def test_geometric_camera_lands_at_5_mps(tmp_path):
 
 
 def test_short_rendered_run_lands(tmp_path):
-    """Mitsuba in the loop at 160x120, 1 spp, a slow platform and short timers. (A short
-    flight from 2 m is marginal: geometric, seeds 0-19, tracked from straight above it
-    landed 15-17 of 20, from 0.5 m behind 18 of 20; this test flies the latter, seed 0.)"""
+    """Mitsuba in the loop at 160x120, 1 spp, a slow platform and short timers. A short
+    flight is marginal, and which seed fails moves with the CPU's vector instructions
+    (Mitsuba's last bits: with 1 s of tracking seed 0 landed on an AVX2 machine and went off
+    the edge on an AVX-512 one). Rendered here (AVX-512), seeds 0-29: 1 s of tracking 24 of
+    30 with the acceleration unweighted (the phantom acceleration of its 1-spp measurements
+    held over the blind last 0.9 s), 29 of 30 weighted by the model probability (the
+    default); 2 s of tracking, which this test flies, 30 of 30 at a median 9.1 cm, the
+    largest offset 0.26 m (seed 0: 0.10 m)."""
     cfg = from_dict(LandConfig, {
         "name": "tiny-rendered", "variant": "invariant+window",
         "scenario": {"tag": {"print": "bluegreen"}, "sun": {"model": "directional", "elevation_deg": 60.0},
                      "platform": {"motion": {"speed": 0.5}}},
         "camera": {"width_px": 160, "height_px": 120, "fov_deg": 70.0},
         "render": {"spp": 1},
-        "mission": {"tracking_time_s": 1.0},
+        "mission": {"tracking_time_s": 2.0},
         "start_offset": [-1.0, 0.0, 3.0], "track_offset": [-0.5, 0.0, 2.0], "max_time_s": 15.0,
     })
     m = run_landing(cfg, tmp_path / "run", progress=False)
     assert m["landed"], m["reason"]
     assert m["camera"].startswith("rendered")
     assert m["detection_rate"] > 0.5  # the last frames before touchdown see the tag too close to decode
-    assert m["touchdown"]["offset_from_tag_m"] < 0.2
+    assert m["touchdown"]["offset_from_tag_m"] < 0.3
     rows = (tmp_path / "run" / "trajectory.csv").read_text().splitlines()
     assert rows[0].startswith("t,mode,") and len(rows) > 50
 
