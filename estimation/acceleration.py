@@ -26,7 +26,10 @@ intensity, is no noise floor). Measured on rendered stop-and-go landings at 10 m
 (bench/RESULTS.md): at the last measurement before a blind final descent the window
 slope was off the platform's acceleration by a median 1.09 m/s^2 (0.17-1.37), the
 kinematic filter by 0.61 (0.44-0.75, ``jerk_psd`` 10); the true acceleration there (an
-oracle, for the diagnosis only) lands every one of those flights. Flight software only:
+oracle, for the diagnosis only) lands every one of those flights. Its posterior noise
+(~0.5 m/s^2 RMS at 1 cm, 20 Hz) on a platform at constant speed would be held over a blind
+descent as an acceleration; ``model_weighting`` (on) weighs the estimate by the
+probability that the platform accelerates at all. Flight software only:
 both read the EKF's output and its accepted measurements, never the truth.
 """
 
@@ -192,8 +195,11 @@ class KinematicAcceleration:
     then and the measurement's variance ``var`` [m^2] along it. The track coordinate ``s``
     is summed from successive measurements' displacements along the heading, so a turning
     platform is followed along its arc. Returns ``value``: the filtered acceleration
-    [m/s^2], read as 0 unless it stands ``kinematic_significance`` of its posterior
-    standard deviations clear of 0 (by default always kept), clamped to ``max_abs_mps2``.
+    [m/s^2], with ``model_weighting`` (the default) multiplied by ``model_probability``,
+    the probability that the platform accelerates at all against a constant-speed model
+    on the same measurements (:meth:`_weigh`), read as 0 unless it stands
+    ``kinematic_significance`` of its posterior standard deviations clear of 0 (by
+    default always kept), clamped to ``max_abs_mps2``.
     ``speed``: the filter's forward speed then. ``reset()`` when the estimate is lost."""
 
     def __init__(self, cfg: AccelerationConfig = AccelerationConfig()):
