@@ -327,7 +327,11 @@ class LogRow:
     reported position std ``nav_sigma_*`` [m], ``gnss_ok`` (0 during a GNSS outage) and the
     gimbal's true look angle ``gimbal_look_deg`` [deg] (positive forward; 0 for a nadir gimbal),
     the true horizontal wind at the vehicle ``wind_x, wind_y`` [m/s] and the autopilot's
-    estimate of it ``wind_est_x, wind_est_y`` (NaN without the estimate, ``[wind_estimate]``)."""
+    estimate of it ``wind_est_x, wind_est_y`` (NaN without the estimate, ``[wind_estimate]``),
+    the platform's true forward acceleration ``target_a`` [m/s^2], the flight software's
+    ``est_a`` (what the controllers feed forward: the estimate at the last accepted
+    measurement, or the link's report) and the kinematic filter's probability that the
+    platform accelerates ``accel_p`` (1 unweighted; NaN for the window method)."""
 
     t: float
     mode: str
@@ -372,6 +376,9 @@ class LogRow:
     wind_y: float = 0.0
     wind_est_x: float = math.nan
     wind_est_y: float = math.nan
+    target_a: float = 0.0
+    est_a: float = 0.0
+    accel_p: float = math.nan
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -948,7 +955,15 @@ class ClosedLoop:
                                 float(np.linalg.norm(q.p_W - [ps.x, ps.y, self.tag_z])), self.err, *e,
                                 own.p_W[0], own.p_W[1], own.p_W[2], own.v_W[0], own.v_W[1], own.v_W[2],
                                 own.rpy[0], own.rpy[1], own.rpy[2], *self._nees(est),
-                                *self._nav_sigma(own), int(own.gnss_ok), math.degrees(self.look), *self._winds()))
+                                *self._nav_sigma(own), int(own.gnss_ok), math.degrees(self.look), *self._winds(),
+                                *self._accelerations(d.t)))
+
+    def _accelerations(self, t: float) -> tuple[float, float, float]:
+        """(true forward acceleration of the platform, the flight software's, the kinematic
+        filter's probability that the platform accelerates) for the log."""
+        p = float(self.accel.model_probability) if self.kinematic else math.nan
+        return (float(_motion.acceleration(self.cfg.scenario.platform.motion, t)),
+                float(self.platform_acceleration(t)), p)
 
     def _winds(self) -> tuple[float, float, float, float]:
         """(true wind x, y, estimated x, y) [m/s] for the log (NaN estimate without one)."""

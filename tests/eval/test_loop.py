@@ -798,3 +798,26 @@ def test_a_failed_landing_plan_is_retried_after_plan_retry_s_not_every_tick():
         # control ticks are 0.02 s: each gap is the retry interval rounded up to a tick
         assert np.all(gaps >= retry - 1e-9) and np.all(gaps < retry + 0.02 + 1e-9), (retry, gaps)
         assert len(tries) == pytest.approx((res.t_end - t_land) / retry, abs=1.5), (retry, len(tries))
+
+
+def test_trajectory_logs_the_platform_acceleration_and_the_model_probability():
+    # fast-geometric, a constant 5 m/s: the true acceleration is 0; weighed by the model
+    # probability the flight software's estimate stays small (measured RMS 0.02, max 0.07
+    # m/s^2 over tracking and landing; unweighted 0.22 and 0.55), the probability low
+    # (median 0.08, max 0.11). The window method has no probability (NaN).
+    from alight.config import replace_path
+
+    runs = {}
+    for w in (True, False):
+        res = ClosedLoop(replace_path(load_scenario("fast-geometric"), "acceleration.model_weighting", w)).run()
+        rows = [r for r in res.rows if r.mode in ("track", "land")]
+        assert res.touchdown.success and all(r.target_a == 0.0 for r in res.rows)
+        runs[w] = (np.array([r.est_a for r in rows]), np.array([r.accel_p for r in rows]))
+    (ea_w, p_w), (ea_u, p_u) = runs[True], runs[False]
+    assert np.sqrt(np.mean(ea_w ** 2)) < 0.08 and np.sqrt(np.mean(ea_u ** 2)) > 0.12
+    assert np.median(p_w) < 0.3 and np.all(p_u == 1.0)
+    cfg = replace_path(replace_path(load_scenario("fast-geometric"), "scenario.platform.motion.profile", "stop-and-go"),
+                       "acceleration.method", "window")
+    cfg = replace_path(cfg, "max_time_s", 4.0)
+    res = ClosedLoop(cfg).run()
+    assert all(math.isnan(r.accel_p) for r in res.rows) and max(abs(r.target_a) for r in res.rows) > 1.0
