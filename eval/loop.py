@@ -331,7 +331,8 @@ class LogRow:
     the platform's true forward acceleration ``target_a`` [m/s^2], the flight software's
     ``est_a`` (what the controllers feed forward: the estimate at the last accepted
     measurement, or the link's report) and the kinematic filter's probability that the
-    platform accelerates ``accel_p`` (1 unweighted; NaN for the window method)."""
+    platform accelerates ``accel_p`` (1 unweighted; NaN for the window method or with no
+    acceleration estimate)."""
 
     t: float
     mode: str
@@ -961,7 +962,7 @@ class ClosedLoop:
     def _accelerations(self, t: float) -> tuple[float, float, float]:
         """(true forward acceleration of the platform, the flight software's, the kinematic
         filter's probability that the platform accelerates) for the log."""
-        p = float(self.accel.model_probability) if self.kinematic else math.nan
+        p = float(self.accel.model_probability) if self.kinematic and self.cfg.acceleration.enabled else math.nan
         return (float(_motion.acceleration(self.cfg.scenario.platform.motion, t)),
                 float(self.platform_acceleration(t)), p)
 
