@@ -210,7 +210,7 @@ class LandingController:
         cfg, pc = self.cfg, self._pc.cfg
         T, tau = cfg.level_lead_s, cfg.attitude_tau_s
         u = np.asarray(v_W, dtype=float)[:2] - (0.0 if wind_W is None else np.asarray(wind_W, dtype=float)[:2])
-        a_d = (pc.drag_xy + pc.drag_quad_xy * float(np.hypot(u[0], u[1]))) * u + self._pc.integral_accel()[:2]
+        a_d = pc.drag_gain_xy(u[0], u[1]) * u + self._pc.integral_accel()[:2]
         e = -math.expm1(-T / tau)
         dv, dx = a_d * (T - tau * e), a_d * (0.5 * T * T - tau * T + tau * tau * e)
         to_level = self.contact_in(p_W, v_W, target, R_WB) - T

@@ -319,6 +319,11 @@ class PositionControllerConfig:
     thrust_min: float = param(2.0, gt=0.0, doc="[m/s^2] least thrust commanded (keeps attitude authority; > 0: the thrust axis needs a direction)")
     thrust_max: float = param(20.0, gt=0.0, doc="[m/s^2] most thrust commanded (the plant's limit)")
 
+    def drag_gain_xy(self, vx: float, vy: float) -> float:
+        """[1/s] the horizontal drag compensated per unit of (air) velocity at ``(vx, vy)``
+        [m/s]: ``drag_xy + drag_quad_xy |v_xy|`` (the drag acceleration is this times v)."""
+        return self.drag_xy + self.drag_quad_xy * math.hypot(vx, vy)
+
 
 def attitude_from_acceleration(a_W, yaw: float, v_W=(0.0, 0.0, 0.0),
                                cfg: PositionControllerConfig = PositionControllerConfig(),
@@ -337,7 +342,7 @@ def attitude_from_acceleration(a_W, yaw: float, v_W=(0.0, 0.0, 0.0),
     """
     a = np.asarray(a_W, dtype=float)
     v = np.asarray(v_W, dtype=float)
-    kxy = cfg.drag_xy + cfg.drag_quad_xy * math.hypot(v[0], v[1])
+    kxy = cfg.drag_gain_xy(v[0], v[1])
     kz = cfg.drag_z + cfg.drag_quad_z * abs(v[2])
     t = (a[0] + kxy * v[0], a[1] + kxy * v[1], a[2] + cfg.g + kz * v[2])
     mt = math.radians(cfg.max_tilt_deg) if max_tilt is None else max_tilt

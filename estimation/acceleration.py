@@ -246,19 +246,12 @@ class KinematicAcceleration:
         return self.value
 
     def _constant_speed_step(self, dt: float, s_meas: float, var: float) -> float:
-        """The constant-speed model's predict and update (white acceleration of intensity
-        ``constant_speed_psd``); returns its innovation's log-likelihood."""
-        q = self.cfg.constant_speed_psd
-        F = np.array([[1.0, dt], [0.0, 1.0]])
-        x = F @ self._cv_x
-        P = F @ self._cv_P @ F.T + q * np.array([[dt ** 3 / 3.0, dt ** 2 / 2.0], [dt ** 2 / 2.0, dt]])
-        S = float(P[0, 0]) + var
-        r = s_meas - float(x[0])
-        K = P[:, 0] / S
-        self._cv_x = x + K * r
-        P = P - np.outer(K, P[0, :])
-        self._cv_P = 0.5 * (P + P.T)
-        return -0.5 * (r * r / S + math.log(2.0 * math.pi * S))
+        """The constant-speed model's predict and update (the two-state integrator chain,
+        white acceleration of intensity ``constant_speed_psd``); returns its innovation's
+        log-likelihood."""
+        F, Q = _integrator_chain(2, dt, self.cfg.constant_speed_psd)
+        self._cv_x, self._cv_P, ll = _position_update(F @ self._cv_x, F @ self._cv_P @ F.T + Q, s_meas, var)
+        return ll
 
     def _weigh(self, dt: float, ll_acc: float, ll_const: float) -> None:
         """The probability that the platform accelerates: the two-state Markov chain's
@@ -279,34 +272,42 @@ class KinematicAcceleration:
         return None if self._t is None or self._P[1, 1] > 1e3 else float(self._x[1])
 
     def _predict(self, dt: float) -> None:
-        """The step of the order's integrator chain with the white noise's exact
-        discretisation: ``Q_ij = q dt^(2n-1-i-j) / ((n-1-i)! (n-1-j)! (2n-1-i-j))`` for
-        ``n`` states (order 2: filterpy's Q_continuous_white_noise(3, dt, jerk_psd), written
-        out: filterpy is imported only by ekf.py's adapter, its import costs ~1 s)."""
-        n = len(self._x)
-        q = self.cfg.jerk_psd if n == 3 else self.cfg.snap_psd
-        F = np.eye(n)
-        Q = np.empty((n, n))
-        for i in range(n):
-            for j in range(n):
-                if j > i:
-                    F[i, j] = dt ** (j - i) / math.factorial(j - i)
-                e = 2 * n - 1 - i - j
-                Q[i, j] = q * dt ** e / (math.factorial(n - 1 - i) * math.factorial(n - 1 - j) * e)
+        """The step of the order's integrator chain (:func:`_integrator_chain`)."""
+        F, Q = _integrator_chain(len(self._x), dt, self.cfg.jerk_psd if len(self._x) == 3 else self.cfg.snap_psd)
         self._x = F @ self._x
         self._P = F @ self._P @ F.T + Q
 
     def _update(self, s_meas: float, var: float) -> float:
-        """Joseph-form update on the track coordinate (H = [1, 0, ...]); returns the
+        """The update on the track coordinate (:func:`_position_update`); returns the
         innovation's log-likelihood (for model_weighting)."""
-        P = self._P
-        S = float(P[0, 0]) + var
-        r = s_meas - float(self._x[0])
-        K = P[:, 0] / S
-        self._x = self._x + K * r
-        H = np.zeros(len(self._x))
-        H[0] = 1.0
-        IKH = np.eye(len(self._x)) - np.outer(K, H)
-        P = IKH @ P @ IKH.T + var * np.outer(K, K)
-        self._P = 0.5 * (P + P.T)
-        return -0.5 * (r * r / S + math.log(2.0 * math.pi * S))
+        self._x, self._P, ll = _position_update(self._x, self._P, s_meas, var)
+        return ll
+
+
+def _integrator_chain(n: int, dt: float, q: float) -> tuple[np.ndarray, np.ndarray]:
+    """(F, Q) of an ``n``-state integrator chain over ``dt`` [s] driven by white noise of
+    intensity ``q`` on its last state, exactly discretised: ``Q_ij = q dt^(2n-1-i-j) /
+    ((n-1-i)! (n-1-j)! (2n-1-i-j))`` (n = 3: filterpy's Q_continuous_white_noise(3, dt, q),
+    written out: filterpy is imported only by ekf.py's adapter, its import costs ~1 s)."""
+    F = np.eye(n)
+    Q = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            if j > i:
+                F[i, j] = dt ** (j - i) / math.factorial(j - i)
+            e = 2 * n - 1 - i - j
+            Q[i, j] = q * dt ** e / (math.factorial(n - 1 - i) * math.factorial(n - 1 - j) * e)
+    return F, Q
+
+
+def _position_update(x: np.ndarray, P: np.ndarray, z: float, var: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """Joseph-form Kalman update of ``x``, ``P`` with a measurement ``z`` of the first state
+    (H = [1, 0, ...]) of variance ``var``: (x, P, the innovation's log-likelihood)."""
+    S = float(P[0, 0]) + var
+    r = z - float(x[0])
+    K = P[:, 0] / S
+    H = np.zeros(len(x))
+    H[0] = 1.0
+    IKH = np.eye(len(x)) - np.outer(K, H)
+    P = IKH @ P @ IKH.T + var * np.outer(K, K)
+    return x + K * r, 0.5 * (P + P.T), -0.5 * (r * r / S + math.log(2.0 * math.pi * S))
