@@ -25,7 +25,8 @@ into it (true -1.2, -2.4, -3.0, -6.0 m/s^2) over 20 seeds, per jerk intensity.
 
 ``--snap``: the constant-jerk filter (``kinematic_order = 3``) at these snap intensities beside them.
 ``--models``: the kinematic filter (q_j 10) weighed by the probability that the platform
-accelerates at all (``model_weighting``) beside the others, in both tables. ``--hold``:
+accelerates at all (``model_weighting``, the loop's default) beside the others, in both
+tables; every other kinematic row is unweighted. ``--hold``:
 the blind prediction's length [s] (0.5).
 """
 
@@ -87,7 +88,8 @@ def _estimators(jerks, snaps=(), models=False):
         return lambda t, est, z, var, a_true: (w.update(t, est.v), None)
 
     def kinematic(q, sig):
-        k = KinematicAcceleration(AccelerationConfig(method="kinematic", jerk_psd=q, kinematic_significance=sig))
+        k = KinematicAcceleration(AccelerationConfig(method="kinematic", jerk_psd=q, kinematic_significance=sig,
+                                                     model_weighting=False))
         return lambda t, est, z, var, a_true: (k.add(t, z, est.theta, var), None)
 
     make = {"constant speed (a = 0)": lambda: (lambda *a, **kw: (0.0, None)),
@@ -98,7 +100,8 @@ def _estimators(jerks, snaps=(), models=False):
             make[f"kinematic q_j={q:g}, k={sig:g}"] = (lambda q=q, sig=sig: kinematic(q, sig))
 
     def constant_jerk(q):
-        k = KinematicAcceleration(AccelerationConfig(method="kinematic", kinematic_order=3, snap_psd=q))
+        k = KinematicAcceleration(AccelerationConfig(method="kinematic", kinematic_order=3, snap_psd=q,
+                                                     model_weighting=False))
         return lambda t, est, z, var, a_true: (k.add(t, z, est.theta, var), None)
 
     for q in snaps:
@@ -116,13 +119,15 @@ def _estimators(jerks, snaps=(), models=False):
 def _onset(jerks, sigma: float, seeds: int = 20, snaps=(), models=False) -> None:
     print(f"braking onset (jerk -3 m/s^3 from 10 m/s), sigma {sigma} m, {seeds} seeds: mean estimate [m/s^2]")
     print(f"{'jerk_psd':>8s} {'+0.4 s (-1.2)':>14s} {'+0.8 s (-2.4)':>14s} {'+1.0 s (-3.0)':>14s} {'+2.0 s (-6.0)':>14s}")
-    for order, q in [(2, q) for q in jerks] + [(3, q) for q in snaps] + ([(-2, 10.0)] if models else []):
+    rows = ([(f"{q:g}", 2, q, False) for q in jerks] + [(f"snap {q:g}", 3, q, False) for q in snaps]
+            + ([("10 wtd", 2, 10.0, True)] if models else []))
+    for name, order, q, weighted in rows:
         got = []
         for seed in range(seeds):
             rng = np.random.default_rng(seed)
             k = KinematicAcceleration(AccelerationConfig(method="kinematic", jerk_psd=q, max_abs_mps2=50.0,
-                                                         kinematic_order=abs(order), snap_psd=q,
-                                                         model_weighting=order < 0))
+                                                         kinematic_order=order, snap_psd=q,
+                                                         model_weighting=weighted))
             at = {}
             for i in range(141):
                 t = 0.05 * i
@@ -130,7 +135,6 @@ def _onset(jerks, sigma: float, seeds: int = 20, snaps=(), models=False) -> None
                 at[i] = k.add(t, np.array([s, 0.0, 0.5]) + rng.normal(0.0, sigma, 3), 0.0, sigma ** 2)
             got.append([at[108], at[116], at[120], at[140]])
         m = np.mean(got, axis=0)
-        name = {2: f"{q:g}", 3: f"snap {q:g}"}.get(order, f"{q:g} wtd")
         print(f"{name:>8s} {m[0]:14.2f} {m[1]:14.2f} {m[2]:14.2f} {m[3]:14.2f}")
 
 

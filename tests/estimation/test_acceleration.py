@@ -69,7 +69,10 @@ def test_correlated_speeds_give_fewer_phantom_slopes_and_ramps_are_still_found(r
 
 
 def _kin(**kw):
+    """The constant-acceleration filter itself (unweighted, as the measured numbers below
+    are) unless ``model_weighting`` is asked for; the weighting has its own tests."""
     from alight.estimation.acceleration import KinematicAcceleration
+    kw.setdefault("model_weighting", False)
     return KinematicAcceleration(AccelerationConfig(method="kinematic", **kw))
 
 
@@ -209,4 +212,4 @@ def test_model_probability_drifts_to_even_odds_without_evidence_and_resets():
     est._weigh(0.05, 0.0, -50.0)                 # overwhelming evidence for accelerating
     assert est.model_probability == pytest.approx(1.0, abs=1e-12)
     est.reset()
-    assert est.model_probability == 0.5 and _kin(model_weighting=False).model_probability == 1.0
+    assert est.model_probability == 0.5 and _kin().model_probability == 1.0
