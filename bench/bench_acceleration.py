@@ -24,9 +24,10 @@ into it (true -1.2, -2.4, -3.0, -6.0 m/s^2) over 20 seeds, per jerk intensity.
     .venv/bin/python bench/bench_acceleration.py [--sigma 0.03] [--seconds 60] [--jerk 1,3,10,30] [--snap 10,30,100]
 
 ``--snap``: the constant-jerk filter (``kinematic_order = 3``) at these snap intensities beside them.
-``--models``: the kinematic filter (q_j 10) weighed by the probability that the platform
-accelerates at all (``model_weighting``, the loop's default) beside the others, in both
-tables; every other kinematic row is unweighted. ``--hold``:
+``--models``: the kinematic filters (order 2, q_j 10; order 3, q_s 10: the loop's default
+since 2026-12-22) weighed by the probability that the platform accelerates at all
+(``model_weighting``, the loop's default) beside the others, in both tables; every other
+kinematic row is unweighted, and each row names its order. ``--hold``:
 the blind prediction's length [s] (0.5).
 """
 
@@ -89,7 +90,7 @@ def _estimators(jerks, snaps=(), models=False):
 
     def kinematic(q, sig):
         k = KinematicAcceleration(AccelerationConfig(method="kinematic", jerk_psd=q, kinematic_significance=sig,
-                                                     model_weighting=False))
+                                                     kinematic_order=2, model_weighting=False))
         return lambda t, est, z, var, a_true: (k.add(t, z, est.theta, var), None)
 
     make = {"constant speed (a = 0)": lambda: (lambda *a, **kw: (0.0, None)),
@@ -107,12 +108,14 @@ def _estimators(jerks, snaps=(), models=False):
     for q in snaps:
         make[f"kinematic order 3 q_s={q:g}"] = (lambda q=q: constant_jerk(q))
 
-    def weighted():
-        k = KinematicAcceleration(AccelerationConfig(method="kinematic", model_weighting=True))
+    def weighted(order):
+        k = KinematicAcceleration(AccelerationConfig(method="kinematic", kinematic_order=order, jerk_psd=10.0,
+                                                     snap_psd=10.0, model_weighting=True))
         return lambda t, est, z, var, a_true: (k.add(t, z, est.theta, var), None)
 
     if models:
-        make["kinematic q_j=10, weighted"] = weighted
+        make["kinematic q_j=10, weighted"] = lambda: weighted(2)
+        make["order 3 q_s=10, weighted"] = lambda: weighted(3)
     return make
 
 
@@ -120,7 +123,7 @@ def _onset(jerks, sigma: float, seeds: int = 20, snaps=(), models=False) -> None
     print(f"braking onset (jerk -3 m/s^3 from 10 m/s), sigma {sigma} m, {seeds} seeds: mean estimate [m/s^2]")
     print(f"{'jerk_psd':>8s} {'+0.4 s (-1.2)':>14s} {'+0.8 s (-2.4)':>14s} {'+1.0 s (-3.0)':>14s} {'+2.0 s (-6.0)':>14s}")
     rows = ([(f"{q:g}", 2, q, False) for q in jerks] + [(f"snap {q:g}", 3, q, False) for q in snaps]
-            + ([("10 wtd", 2, 10.0, True)] if models else []))
+            + ([("10 wtd", 2, 10.0, True), ("s10 wtd", 3, 10.0, True)] if models else []))
     for name, order, q, weighted in rows:
         got = []
         for seed in range(seeds):

@@ -16,16 +16,17 @@ without; 10 samples estimate r with a downward bias, so not all of them go.
 
 The slope's cost is lag: it estimates the acceleration at the window's middle
 (``window_s / 2`` late), on top of the speed's own lag. :class:`KinematicAcceleration`
-(``method = "kinematic"``) has less: a constant-acceleration Kalman filter on the tag
-positions the EKF accepted, along its heading: the along-track part of a filter with the
-acceleration in its state, run beside the paper's 7 states (whose kernels,
-:mod:`alight.estimation.kernels`, are written out for them) instead of inside them. Its
-lag is set by the jerk intensity; no significance test (``kinematic_significance = 0``)
+(``method = "kinematic"``) has less: a Kalman filter with the acceleration (and, by
+default, the jerk: ``kinematic_order`` 3) in its state on the tag positions the EKF
+accepted, along its heading: the along-track part of such a filter, run beside the
+paper's 7 states (whose kernels, :mod:`alight.estimation.kernels`, are written out for
+them) instead of inside them. Its lag is set by the noise intensity (order 2: a steady
+jerk leaves the acceleration behind; order 3: it does not); no significance test (``kinematic_significance = 0``)
 is what lets it see a braking onset at all (its posterior std, which grows with the jerk
 intensity, is no noise floor). Measured on rendered stop-and-go landings at 10 m/s
 (bench/RESULTS.md): at the last measurement before a blind final descent the window
 slope was off the platform's acceleration by a median 1.09 m/s^2 (0.17-1.37), the
-kinematic filter by 0.61 (0.44-0.75, ``jerk_psd`` 10); the true acceleration there (an
+order-2 kinematic filter by 0.61 (0.44-0.75, ``jerk_psd`` 10); the true acceleration there (an
 oracle, for the diagnosis only) lands every one of those flights. Its posterior noise
 (~0.5 m/s^2 RMS at 1 cm, 20 Hz) on a platform at constant speed would be held over a blind
 descent as an acceleration; ``model_weighting`` (on) weighs the estimate by the
@@ -60,12 +61,14 @@ class AccelerationConfig:
                             doc="[m^2/s^5] 'kinematic': intensity of the white jerk driving the acceleration "
                                 "(chosen: bench/bench_acceleration.py; a stop-and-go platform at 10 m/s jerks "
                                 "up to 3.1 m/s^3)")
-    kinematic_order: int = param(2, ge=2, le=3,
-                                 doc="'kinematic': 2, a constant-acceleration filter driven by white jerk "
-                                     "(jerk_psd); 3, a constant-jerk one driven by white snap (snap_psd), "
-                                     "whose acceleration does not lag a steady jerk (a braking onset; on the "
-                                     "synthetic tracks of bench/bench_acceleration.py also the quieter one; an "
-                                     "option: README, 'Platform acceleration')")
+    kinematic_order: int = param(3, ge=2, le=3,
+                                 doc="'kinematic': 3 (the default since 2026-12-22), a constant-jerk filter "
+                                     "driven by white snap (snap_psd), whose acceleration does not lag a steady "
+                                     "jerk (a braking onset; on the synthetic tracks of "
+                                     "bench/bench_acceleration.py also the quieter one; geometric stop-and-go "
+                                     "10 m/s 49/50 at 13.6 -> 7.6 cm, every other cell of the speed preset "
+                                     "within one landing, bench/RESULTS.md); 2, a constant-acceleration one "
+                                     "driven by white jerk (jerk_psd), the default before")
     snap_psd: float = param(10.0, gt=0.0, le=1e8,
                             doc="[m^2/s^7] 'kinematic', order 3: intensity of the white snap driving the jerk "
                                 "(chosen: bench/bench_acceleration.py, against 3, 30, 100 and 300)")
@@ -177,10 +180,11 @@ class AlongTrackAcceleration:
 
 
 class KinematicAcceleration:
-    """The platform's forward acceleration from its measured positions: a constant-
-    acceleration Kalman filter (state ``[s, v, a]`` along the track, white jerk of
-    intensity ``jerk_psd``; Bar-Shalom et al. 2001, sec. 6.2.3) on the tag positions the
-    target EKF accepted.
+    """The platform's forward acceleration from its measured positions: a constant-jerk
+    Kalman filter (``kinematic_order`` 3, the default: state ``[s, v, a, j]`` along the
+    track, white snap of intensity ``snap_psd``) or a constant-acceleration one (order 2:
+    ``[s, v, a]``, white jerk of intensity ``jerk_psd``; Bar-Shalom et al. 2001, sec.
+    6.2.3) on the tag positions the target EKF accepted.
 
     The paper's 7-state EKF has no acceleration, so its speed lags a braking platform and
     the window slope of that speed (:class:`AlongTrackAcceleration`) lags twice: at the

@@ -69,10 +69,12 @@ def test_correlated_speeds_give_fewer_phantom_slopes_and_ramps_are_still_found(r
 
 
 def _kin(**kw):
-    """The constant-acceleration filter itself (unweighted, as the measured numbers below
-    are) unless ``model_weighting`` is asked for; the weighting has its own tests."""
+    """The constant-acceleration filter itself (order 2, unweighted, as the measured numbers
+    below are) unless another order or ``model_weighting`` is asked for; the weighting and
+    the constant-jerk filter (the default order since 2026-12-22) have their own tests."""
     from alight.estimation.acceleration import KinematicAcceleration
     kw.setdefault("model_weighting", False)
+    kw.setdefault("kinematic_order", 2)
     return KinematicAcceleration(AccelerationConfig(method="kinematic", **kw))
 
 
@@ -164,19 +166,22 @@ def test_the_constant_jerk_filter_follows_a_braking_onset_without_the_constant_a
     assert np.sqrt(np.mean(np.square(quiet3))) < np.sqrt(np.mean(np.square(quiet2)))
 
 
-def _track(weighting: bool, a_val: float, t_brake: float, seed: int, noise: float = 0.01):
+def _track(weighting: bool, a_val: float, t_brake: float, seed: int, noise: float = 0.01, order: int = 2,
+           jerk: float | None = None):
     """(t, true a, read a, model probability) at 20 Hz along a 30 deg heading from 10 m/s,
-    braking at ``a_val`` from ``t_brake`` on, 1 cm position noise."""
+    braking at ``a_val`` from ``t_brake`` on (or, with ``jerk``, at a steady jerk [m/s^3]
+    from then: an onset), 1 cm position noise; the filter of ``order``."""
     rng, th = np.random.default_rng(seed), np.radians(30.0)
-    est = _kin(model_weighting=weighting)
+    est = _kin(model_weighting=weighting, kinematic_order=order)
     out = []
     for k in range(200):
         t = 0.05 * k
         tb = max(0.0, t - t_brake)
-        s = 10.0 * t + 0.5 * a_val * tb * tb
+        s = 10.0 * t + (0.5 * a_val * tb * tb if jerk is None else jerk * tb ** 3 / 6.0)
         z = np.array([s * np.cos(th), s * np.sin(th), 0.5]) + rng.normal(0.0, 0.01, 3)
         a = est.add(t, z, th, noise ** 2)
-        out.append((t, a_val if t > t_brake else 0.0, a, est.model_probability))
+        a_true = (a_val if t > t_brake else 0.0) if jerk is None else jerk * tb
+        out.append((t, a_true, a, est.model_probability))
     return np.array(out)
 
 
@@ -213,3 +218,26 @@ def test_model_probability_drifts_to_even_odds_without_evidence_and_resets():
     assert est.model_probability == pytest.approx(1.0, abs=1e-12)
     est.reset()
     assert est.model_probability == 0.5 and _kin().model_probability == 1.0
+
+
+def test_the_default_filter_is_the_weighted_constant_jerk_one_quiet_at_constant_speed_and_early_on_an_onset():
+    """The loop's default (order 3, snap_psd 10, weighted): at a constant 10 m/s its
+    acceleration's RMS under 0.15 m/s^2 (measured 0.054-0.064 over seeds 0-4; unweighted
+    0.25-0.33) and the probability under 0.5 (measured at most 0.29); on a steady 2 m/s^2
+    braking from t = 4 s, from 1.5 s in, the mean error within 0.1 (measured +0.006..+0.053);
+    0.8 s into a braking onset (jerk -3 m/s^3, truth -2.4 m/s^2) its mean over the seeds within
+    0.6 of the truth (measured -1.96) and 0.3 ahead of the unweighted order-2 filter's, the
+    default before (measured -1.29)."""
+    assert AccelerationConfig().kinematic_order == 3 and AccelerationConfig().model_weighting
+    onset3, onset2 = [], []
+    for seed in range(5):
+        flat = _track(True, 0.0, 1e9, seed, order=3)
+        assert float(np.sqrt(np.mean(flat[flat[:, 0] >= 2.0, 2] ** 2))) < 0.15
+        assert flat[flat[:, 0] >= 2.0, 3].max() < 0.5
+        late = _track(True, -2.0, 4.0, seed, order=3)
+        late = late[late[:, 0] >= 5.5]
+        assert abs(float(np.mean(late[:, 2] - late[:, 1]))) < 0.1, seed
+        for order, weighted, into in ((3, True, onset3), (2, False, onset2)):
+            o = _track(weighted, 0.0, 5.0, seed, order=order, jerk=-3.0)
+            into.append(float(o[np.argmin(np.abs(o[:, 0] - 5.8)), 2]))
+    assert abs(np.mean(onset3) + 2.4) < 0.6 and np.mean(onset3) < np.mean(onset2) - 0.3, (onset3, onset2)

@@ -46,7 +46,9 @@ def test_short_rendered_run_lands(tmp_path):
     30 with the acceleration unweighted (the phantom acceleration of its 1-spp measurements
     held over the blind last 0.9 s), 29 of 30 weighted by the model probability (the
     default); 2 s of tracking, which this test flies, 30 of 30 at a median 9.1 cm, the
-    largest offset 0.26 m (seed 0: 0.10 m)."""
+    largest offset 0.26 m (seed 0: 0.10 m). With the constant-jerk acceleration filter (the
+    default since), on an AVX2 machine: 29 of 30 at 9.4 cm (seed 28 off the edge, 0.38 m;
+    seed 0: 0.06 m), the constant-acceleration filter there 30 of 30 at 6.5 cm."""
     cfg = from_dict(LandConfig, {
         "name": "tiny-rendered", "variant": "invariant+window",
         "scenario": {"tag": {"print": "bluegreen"}, "sun": {"model": "directional", "elevation_deg": 60.0},

@@ -585,11 +585,15 @@ def test_the_nested_pad_keeps_the_target_in_view_through_stop_and_go_braking():
     # 20 s are aborted (tag unseen for 0.5 s: go-around), no touchdown. The paper's nested
     # pad (a 0.12 m tag inside the 0.6 m one) keeps the inner tag in view: it lands on the
     # first attempt. (With the window-slope acceleration, the default before, seed 2 showed
-    # the same: the single tag lost in track and never landed.)
+    # the same: the single tag lost in track and never landed.) The overshoot is the
+    # constant-acceleration filter's lag (kinematic_order 2, flown here); with the default
+    # constant-jerk filter the single tag lands seeds 0-9 of this flight (measured: 10/10,
+    # one go-around at seed 2), so the nested pad's margin is shown on the lagging filter.
     from alight.config import replace_path
 
     cfg = dataclasses.replace(load_scenario("default"), camera_mode="geometric", seed=3, max_time_s=20.0)
-    for key, value in (("scenario.platform.motion.profile", "stop-and-go"), ("scenario.platform.motion.speed", 10.0)):
+    for key, value in (("scenario.platform.motion.profile", "stop-and-go"), ("scenario.platform.motion.speed", 10.0),
+                       ("acceleration.kinematic_order", 2)):
         cfg = replace_path(cfg, key, value)
     single = ClosedLoop(cfg).run()
     nested = ClosedLoop(replace_path(cfg, "scenario.tag.pad", "tagCustom48h12-2level")).run()
@@ -717,8 +721,9 @@ def test_a_cooperative_platforms_reports_give_the_controllers_its_braking():
     # platform's own acceleration reports (10 Hz, 0.1 s latency, 0.1 m/s^2 noise, 5% loss, no
     # bias) the acceleration the controllers get at t is within 0.4 m/s^2 RMS of the
     # platform's true one at t (measured 0.30: the report's 0.1 s latency is 0.3 m/s^2 of
-    # lag at the profile's 3.1 m/s^3 jerk), under 0.6 of the camera-only kinematic filter's
-    # (measured 0.63: 0.48); the flight lands, and metrics.json labels the cooperative link.
+    # lag at the profile's 3.1 m/s^3 jerk), no worse than the camera-only kinematic
+    # filter's (the default constant-jerk one: measured 0.32; the weighted constant-
+    # acceleration one, the default before: 0.68); the flight lands, and metrics.json labels the cooperative link.
     from alight.config import replace_path
     from alight.eval.land import landing_metrics
     from alight.scenes import motion as _motion
@@ -739,7 +744,7 @@ def test_a_cooperative_platforms_reports_give_the_controllers_its_braking():
         assert res.status == "touchdown" and res.touchdown.success, (enabled, res.status)
         assert len(err) > 100
         rms[enabled] = float(np.sqrt(np.mean(np.square(err))))
-    assert rms[True] < 0.4 and rms[True] < 0.6 * rms[False], rms
+    assert rms[True] < 0.4 and rms[True] <= rms[False], rms
     m_on = landing_metrics(replace_path(base, "platform_link.enabled", True), results[True], "geometric")
     m_off = landing_metrics(base, results[False], "geometric")
     assert m_on["platform_link"].startswith("cooperative") and m_on["platform_reports_sent"] >= 80
