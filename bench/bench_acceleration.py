@@ -1,5 +1,6 @@
 """The platform's forward acceleration: the window slope of the EKF's speed against the
-kinematic (constant-acceleration) filter on the tag positions, on synthetic tracks.
+kinematic filters (order 2, constant acceleration; order 3, constant jerk) on the tag
+positions, on synthetic tracks.
 
 A platform drives stop-and-go (raised-cosine speed, 10 m/s peak, 8 s period: up to
 3.9 m/s^2 and 3.1 m/s^3) or straight at constant speed; tag positions are measured at

@@ -22,13 +22,13 @@ accepted, along its heading: the along-track part of such a filter, run beside t
 paper's 7 states (whose kernels, :mod:`alight.estimation.kernels`, are written out for
 them) instead of inside them. Its lag is set by the noise intensity (order 2: a steady
 jerk leaves the acceleration behind; order 3: it does not); no significance test (``kinematic_significance = 0``)
-is what lets it see a braking onset at all (its posterior std, which grows with the jerk
-intensity, is no noise floor). Measured on rendered stop-and-go landings at 10 m/s
+is what lets it see a braking onset at all (its posterior std, which grows with the noise
+intensity, ``jerk_psd`` or ``snap_psd``, is no noise floor). Measured on rendered stop-and-go landings at 10 m/s
 (bench/RESULTS.md): at the last measurement before a blind final descent the window
 slope was off the platform's acceleration by a median 1.09 m/s^2 (0.17-1.37), the
 order-2 kinematic filter by 0.61 (0.44-0.75, ``jerk_psd`` 10); the true acceleration there (an
 oracle, for the diagnosis only) lands every one of those flights. Its posterior noise
-(~0.5 m/s^2 RMS at 1 cm, 20 Hz) on a platform at constant speed would be held over a blind
+(~0.5 m/s^2 RMS at 1 cm, 20 Hz, order 2; ~0.3 order 3) on a platform at constant speed would be held over a blind
 descent as an acceleration; ``model_weighting`` (on) weighs the estimate by the
 probability that the platform accelerates at all. Flight software only:
 both read the EKF's output and its accepted measurements, never the truth.
@@ -53,12 +53,13 @@ class AccelerationConfig:
     enabled: bool = param(True, doc="estimate the platform's forward acceleration for the controllers' "
                                     "feed-forward (False: 0, the constant-speed model alone)")
     method: str = param("kinematic", choices=METHODS,
-                        doc="'kinematic': a constant-acceleration Kalman filter on the accepted tag positions "
-                            "along the track (KinematicAcceleration; rendered stop-and-go at 10 m/s landed 23 and "
+                        doc="'kinematic': a Kalman filter with the acceleration (kinematic_order 2) and the jerk "
+                            "(order 3, the default) in its state on the accepted tag positions along the track "
+                            "(KinematicAcceleration; rendered stop-and-go at 10 m/s, order 2, landed 23 and "
                             "22 of 25 against the window's 10 and 19, bench/RESULTS.md); 'window': the slope of "
                             "the EKF's speed (AlongTrackAcceleration, the default before)")
     jerk_psd: float = param(10.0, gt=0.0, le=1e6,
-                            doc="[m^2/s^5] 'kinematic': intensity of the white jerk driving the acceleration "
+                            doc="[m^2/s^5] 'kinematic', order 2: intensity of the white jerk driving the acceleration "
                                 "(chosen: bench/bench_acceleration.py; a stop-and-go platform at 10 m/s jerks "
                                 "up to 3.1 m/s^3)")
     kinematic_order: int = param(3, ge=2, le=3,

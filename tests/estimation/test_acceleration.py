@@ -226,8 +226,9 @@ def test_the_default_filter_is_the_weighted_constant_jerk_one_quiet_at_constant_
     0.25-0.33) and the probability under 0.5 (measured at most 0.29); on a steady 2 m/s^2
     braking from t = 4 s, from 1.5 s in, the mean error within 0.1 (measured +0.006..+0.053);
     0.8 s into a braking onset (jerk -3 m/s^3, truth -2.4 m/s^2) its mean over the seeds within
-    0.6 of the truth (measured -1.96) and 0.3 ahead of the unweighted order-2 filter's, the
-    default before (measured -1.29)."""
+    0.6 of the truth (measured -1.96) and 0.3 ahead of the unweighted order-2 filter's
+    (measured -1.29 here: these 5 seeds along a 30 deg heading; the 20 seeds of the bench and
+    the test above, along x, give -1.77; weighted order 2, the default before, -1.73 there)."""
     assert AccelerationConfig().kinematic_order == 3 and AccelerationConfig().model_weighting
     onset3, onset2 = [], []
     for seed in range(5):

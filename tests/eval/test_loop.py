@@ -548,12 +548,15 @@ def test_a_stop_and_go_platform_is_landed_on_with_its_acceleration_fed_forward()
     """Geometric loop, stop-and-go at 6 m/s (8 s period, up to 2.4 m/s^2): the flight
     software's acceleration estimate (the kinematic filter on the tag positions) follows
     the platform's while it tracks: wherever |a| > 1.5 m/s^2, 95% of the samples within
-    1.0 m/s^2, all within 2.0, RMS 0.5, mean 0.1 (measured 0.91, 1.73, 0.47, -0.02; seeds
-    0-5 0.65-0.94, 0.78-1.73, 0.36-0.47; unweighted by the model probability, the default
-    before, 0.67, 1.00, 0.36 at seed 0; the window slope of the EKF's speed, the default
-    before that, max 0.63, RMS 0.28, mean -0.16: less noise, more lag), and the quadrotor
-    lands on the deck. The same flight with the earlier model (q_v 0.1, no acceleration)
-    loses the tag and never lands (0/20 seeds measured; bench/RESULTS.md)."""
+    0.8 m/s^2, all within 2.0, RMS 0.4, mean 0.1 (the constant-jerk filter, the default:
+    measured 0.52, 1.43, 0.31, -0.01; seeds 0-5 0.32-0.59, 0.50-1.43, 0.19-0.33, of which
+    seeds 2 and 4 arrive 1.02 and 1.08 m/s sideways, past the gear's 1 m/s, where the
+    constant-acceleration filter lands seed 2 and not 4; that filter, weighted, measured
+    0.91, 1.73, 0.47 at seed 0 and 0.36-0.47 RMS over seeds 0-5; unweighted 0.67, 1.00, 0.36;
+    the window slope of the EKF's speed, the default before those, max 0.63, RMS 0.28, mean
+    -0.16: less noise, more lag), and the quadrotor lands on the deck. The same flight with
+    the earlier model (q_v 0.1, no acceleration) loses the tag and never lands (0/20 seeds
+    measured; bench/RESULTS.md)."""
     from alight.config import replace_path
     from alight.scenes import motion as _motion
 
@@ -570,8 +573,8 @@ def test_a_stop_and_go_platform_is_landed_on_with_its_acceleration_fed_forward()
     assert res.status == "touchdown" and res.touchdown.success, res.touchdown
     strong = [(a, e) for a, e in pairs if abs(a) > 1.5]
     err = np.array([e - a for a, e in strong])
-    assert len(strong) > 20 and np.percentile(np.abs(err), 95) < 1.0 and np.abs(err).max() < 2.0, strong
-    assert np.sqrt(np.mean(err ** 2)) < 0.5, strong
+    assert len(strong) > 20 and np.percentile(np.abs(err), 95) < 0.8 and np.abs(err).max() < 2.0, strong
+    assert np.sqrt(np.mean(err ** 2)) < 0.4, strong
     assert abs(err.mean()) < 0.1, err.mean()
     old = replace_path(replace_path(cfg, "ekf.q_v", 0.1), "acceleration.enabled", False)
     res_old = ClosedLoop(old).run()
@@ -691,9 +694,10 @@ def test_the_kinematic_acceleration_follows_stop_and_go_braking_closer_than_the_
     # Stop-and-go at 10 m/s on the nested pad, the default scenario with the geometric
     # camera, seed 0, 12 s: the acceleration the controllers get (at the last accepted
     # measurement) against the platform's true one then, every 50 ms of track and land.
-    # The window slope of the EKF's speed lags it (RMS 0.55-0.66 m/s^2 over seeds 0-3);
-    # the constant-acceleration filter on the tag positions lags less (0.76-0.84 of the
-    # window's RMS, measured); both land seed 0.
+    # The window slope of the EKF's speed lags it (RMS 0.54-0.68 m/s^2 over seeds 0-3);
+    # the kinematic filter on the tag positions lags less: the constant-jerk one, the
+    # default, 0.40-0.53 of the window's RMS (0.26-0.29 m/s^2; the constant-acceleration
+    # one measured 0.76-0.84 of it); both land seed 0.
     from alight.config import replace_path
     from alight.scenes import motion as _motion
 
@@ -713,7 +717,7 @@ def test_the_kinematic_acceleration_follows_stop_and_go_braking_closer_than_the_
         assert res.status == "touchdown" and res.touchdown.success, (method, res.status)
         assert len(err) > 100
         rms[method] = float(np.sqrt(np.mean(np.square(err))))
-    assert rms["kinematic"] < 0.9 * rms["window"], rms
+    assert rms["kinematic"] < 0.65 * rms["window"], rms
 
 
 def test_a_cooperative_platforms_reports_give_the_controllers_its_braking():
@@ -807,9 +811,11 @@ def test_a_failed_landing_plan_is_retried_after_plan_retry_s_not_every_tick():
 
 def test_trajectory_logs_the_platform_acceleration_and_the_model_probability():
     # fast-geometric, a constant 5 m/s: the true acceleration is 0; weighed by the model
-    # probability the flight software's estimate stays small (measured RMS 0.02, max 0.07
-    # m/s^2 over tracking and landing; unweighted 0.22 and 0.55), the probability low
-    # (median 0.08, max 0.11). The window method has no probability (NaN).
+    # probability the flight software's estimate stays small (the constant-jerk filter,
+    # the default: measured RMS 0.04, max 0.13 m/s^2 over tracking and landing; unweighted
+    # 0.20 and 0.51; the constant-acceleration one weighted 0.02 and 0.07), the probability
+    # low (median 0.20, max 0.24; constant-acceleration 0.08 and 0.11). The window method
+    # has no probability (NaN).
     from alight.config import replace_path
 
     runs = {}
