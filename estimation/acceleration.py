@@ -17,21 +17,22 @@ without; 10 samples estimate r with a downward bias, so not all of them go.
 The slope's cost is lag: it estimates the acceleration at the window's middle
 (``window_s / 2`` late), on top of the speed's own lag. :class:`KinematicAcceleration`
 (``method = "kinematic"``) has less: a Kalman filter with the acceleration (and, by
-default, the jerk: ``kinematic_order`` 3) in its state on the tag positions the EKF
-accepted, along its heading: the along-track part of such a filter, run beside the
-paper's 7 states (whose kernels, :mod:`alight.estimation.kernels`, are written out for
-them) instead of inside them. Its lag is set by the noise intensity (order 2: a steady
-jerk leaves the acceleration behind; order 3: it does not); no significance test (``kinematic_significance = 0``)
-is what lets it see a braking onset at all (its posterior std, which grows with the noise
-intensity, ``jerk_psd`` or ``snap_psd``, is no noise floor). Measured on rendered stop-and-go landings at 10 m/s
-(bench/RESULTS.md): at the last measurement before a blind final descent the window
-slope was off the platform's acceleration by a median 1.09 m/s^2 (0.17-1.37), the
-order-2 kinematic filter by 0.61 (0.44-0.75, ``jerk_psd`` 10); the true acceleration there (an
-oracle, for the diagnosis only) lands every one of those flights. Its posterior noise
-(~0.5 m/s^2 RMS at 1 cm, 20 Hz, order 2; ~0.3 order 3) on a platform at constant speed would be held over a blind
+default, the jerk: ``kinematic_order`` 3) in its state on the tag positions the EKF accepted, along
+its heading: the along-track part of such a filter, run beside the paper's 7 states
+(whose kernels, :mod:`alight.estimation.kernels`, are written out for them) instead of
+inside them. Its lag is set by the noise intensity (order 2: a steady jerk leaves the
+acceleration behind; order 3: it does not); no significance test
+(``kinematic_significance = 0``) is what lets it see a braking onset at all (its
+posterior std, which grows with the noise intensity, ``jerk_psd`` or ``snap_psd``, is no
+noise floor). Measured on rendered stop-and-go landings at 10 m/s (bench/RESULTS.md): at
+the last measurement before a blind final descent the window slope was off the platform's
+acceleration by a median 1.09 m/s^2 (0.17-1.37), the order-2 kinematic filter by 0.61
+(0.44-0.75, ``jerk_psd`` 10); the true acceleration there (an oracle, for the diagnosis
+only) lands every one of those flights. Its posterior noise (~0.5 m/s^2 RMS at 1 cm, 20
+Hz, order 2; ~0.3 order 3) on a platform at constant speed would be held over a blind
 descent as an acceleration; ``model_weighting`` (on) weighs the estimate by the
-probability that the platform accelerates at all. Flight software only:
-both read the EKF's output and its accepted measurements, never the truth.
+probability that the platform accelerates at all. Flight software only: both read the
+EKF's output and its accepted measurements, never the truth.
 """
 
 from __future__ import annotations
