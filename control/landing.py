@@ -77,20 +77,33 @@ class LandingConfig:
                                       "fraction of their forward thrust; DART publishes no number)")
     level_lead_s: float = param(0.15, ge=0.0, le=2.0,
                                 doc="[s] level off this long before the predicted contact: the tilt is "
-                                    "limited to 0 once the lowest foot's height above the deck (the gear under "
-                                    "the reported attitude), over the descent speed, is below it (DART's 'level "
+                                    "limited to 0 once the lowest foot's (the gear under the reported attitude) "
+                                    "predicted contact (contact_prediction) is this near (DART's 'level "
                                     "just before touchdown', Tunney et al. "
                                     "2025: all feet meet the deck together; latched for the attempt; 0: land at "
                                     "the flight tilt)")
+    contact_prediction: str = param("plan", choices=("descent", "plan"),
+                                    doc="how the level-off predicts the contact (:meth:`LandingController.contact_in`): "
+                                        "along the plan's descent, which flares at its end (since 2026-12-24), or "
+                                        "the lowest foot's height over the descent speed now (before: it levelled "
+                                        "~0.2 s early, and lost the pace of 0.4 s of unopposed drag)")
     level_tilt_deg: float = param(0.0, ge=0.0, lt=90.0,
                                   doc="[deg] the tilt limit of the level-off (0: level)")
-    level_compensate: bool = param(False, doc="before the level-off, lead the reference by what the level-off "
+    level_compensate: bool = param(True, doc="before the level-off, lead the reference by what the level-off "
                                               "will lose: once level the thrust holds no drag, the vehicle falls "
                                               "behind the deck by the drag it was holding (the drag model on the "
-                                              "air speed and the PID's integral), so it arrives ahead and faster "
-                                              "by that loss over level_lead_s (:meth:`LandingController.level_lead`)")
+                                              "air speed and the PID's integral) over the level-off's real length "
+                                              "(level_lead_s plus the lifted front foot's descent), so it gains that "
+                                              "speed over level_ramp_s first (:meth:`LandingController.level_lead`; on "
+                                              "since 2026-12-24, off before)")
     level_ramp_s: float = param(0.5, gt=0.0, le=5.0,
-                                doc="[s] the lead is blended in over this long before the level-off (chosen)")
+                                doc="[s] the lead's speed is gained over this long before the level-off (chosen)")
+    level_aim: bool = param(True, doc="with level_compensate: the plan ends behind the tag by what the lead will "
+                                      "carry the vehicle ahead (:func:`level_carry`), so the contact is at the "
+                                      "tag, not ahead of it")
+    contact_descent_mps: float = param(0.5, gt=0.0, le=3.0,
+                                       doc="[m/s] the descent speed at contact :func:`level_carry` assumes for the "
+                                           "lifted foot's time (measured: a median 0.5 m/s in the headwind cell)")
     attitude_tau_s: float = param(0.1, gt=0.0, le=2.0,
                                   doc="[s] the autopilot's attitude time constant the level-off's loss is predicted "
                                       "with (its own airframe's: the M100 plant's tau_attitude)")
@@ -123,18 +136,43 @@ def landing_frame(t: float, target: TargetState) -> LandingFrame:
 
 def landing_request(t: float, p_W, v_W, target: TargetState, cfg: LandingConfig = LandingConfig(),
                     planner_cfg: PlannerConfig = PlannerConfig(), horizon: float | None = None,
-                    wind_W=None) -> PlanRequest:
+                    wind_W=None, feet_B=None) -> PlanRequest:
     """The planning problem from the quadrotor at ``p_W``, ``v_W`` (3,) [m, m/s] in W
-    at time ``t`` [s] to the deck: end ``[0, 0, end_height, 0]`` (tag centre, zero
-    relative velocity); ``horizon`` [s] defaults to :func:`horizon_for`. The plan's drag
-    acts on the platform's speed less the wind estimate ``wind_W`` (3,) [m/s] along its
-    heading (None: still air): a headwind's drag is budgeted in the plan's lean."""
+    at time ``t`` [s] to the deck: end ``[-c, 0, end_height, 0]`` (zero relative velocity;
+    ``c`` 0, the tag centre, unless the level-off's lead will carry the vehicle ahead:
+    :func:`level_carry`, with the gear's ``feet_B`` (n, 3) [m]); ``horizon`` [s] defaults to
+    :func:`horizon_for`. The plan's drag acts on the platform's speed less the wind
+    estimate ``wind_W`` (3,) [m/s] along its heading (None: still air): a headwind's drag is
+    budgeted in the plan's lean."""
     frame = landing_frame(t, target)
     start = frame.state_from_W(t, p_W, v_W)
-    end = np.array([0.0, 0.0, cfg.end_height, 0.0])
-    T = horizon_for(start, end, planner_cfg) if horizon is None else float(horizon)
     v_air = float(target.v) - (0.0 if wind_W is None else float(np.asarray(wind_W, dtype=float) @ target.e_x))
+    carry = level_carry(cfg, v_air, feet_B) if cfg.level_compensate and cfg.level_aim else 0.0
+    end = np.array([-carry, 0.0, cfg.end_height, 0.0])
+    T = horizon_for(start, end, planner_cfg) if horizon is None else float(horizon)
     return PlanRequest(start=start, end=end, horizon=T, v_platform=v_air, t0=float(t))
+
+
+def level_carry(cfg: LandingConfig, v_air: float, feet_B=None) -> float:
+    """[m] how far ahead of the plan's end the level-off's lead carries the vehicle along the
+    track by the contact, in steady flight at the air speed ``v_air`` [m/s] along it: the drag
+    held, ``a_d = drag_gain(v_air) v_air``, leans the vehicle ``atan(a_d / g)``, so that
+    levelling lifts its lowest foot (of ``feet_B`` (n, 3) [m] in B; none: no lift) and the
+    level-off lasts ``T = level_lead_s + lift / contact_descent_mps``; it loses ``dv = a_d (T -
+    tau (1 - e^(-T/tau)))`` (:meth:`LandingController.level_loss`), gained over
+    ``level_ramp_s`` (R) first: carried ``dv R / 2`` during the gain and ``dv T - a_d (T^2/2 -
+    tau T + tau^2 (1 - e^(-T/tau)))`` while it is lost (23 cm in 15 m/s of air, 20 cm at 14 m/s)."""
+    pc, tau = cfg.position, cfg.attitude_tau_s
+    a_d = pc.drag_gain_xy(v_air, 0.0) * v_air
+    lift = 0.0
+    if feet_B is not None:
+        feet = np.asarray(feet_B, dtype=float).reshape(-1, 3)
+        th = math.atan2(a_d, pc.g)   # nose down into the drag: the front feet go lower
+        lift = float(np.min(feet[:, 2])) - float(np.min(-math.sin(th) * feet[:, 0] + math.cos(th) * feet[:, 2]))
+    T = cfg.level_lead_s + max(0.0, lift) / cfg.contact_descent_mps
+    e = -math.expm1(-T / tau)
+    dv = a_d * (T - tau * e)
+    return dv * 0.5 * cfg.level_ramp_s + dv * T - a_d * (0.5 * T * T - tau * T + tau * tau * e)
 
 
 def landing_reference(plan: Plan, t: float, target: TargetState,
@@ -168,6 +206,8 @@ class LandingController:
         self.feet_B = (np.array([[0.0, 0.0, -self.gear_height]]) if feet_B is None
                        else np.asarray(feet_B, dtype=float).reshape(-1, 3))
         self._levelled = False   # this attempt's level-off has begun (latched)
+        self._lead = None   # (start time [s], speed along the path [m/s]) of the level-off's lead (latched)
+        self._applied = (np.zeros(3), np.zeros(3))   # the lead (position, velocity) of the last update
         self._pc = PositionController(cfg.position)
         if integral_accel is not None:   # the tracker's held-off disturbance (wind): a bumpless hand-over
             self._pc.preload(integral_accel)
@@ -175,6 +215,14 @@ class LandingController:
     def integral_accel(self) -> np.ndarray:
         """(3,) [m/s^2]: the position PID's integral terms now (hand back on a go-around)."""
         return self._pc.integral_accel()
+
+    def unled(self, p_W, v_W) -> tuple[np.ndarray, np.ndarray]:
+        """(position, velocity) (3,) each in W less the level-off's lead the last update applied
+        (:meth:`level_lead`): where a re-plan must start from, so that the plan plus the lead
+        stays where the plan alone was (a re-plan from the led state, plus the lead again,
+        counted it twice)."""
+        dp, dv = self._applied
+        return np.asarray(p_W, dtype=float) - dp, np.asarray(v_W, dtype=float) - dv
 
     def set_plan(self, plan: Plan) -> None:
         """Switch to a re-plan; a failed plan raises ValueError and the current one is kept."""
@@ -188,53 +236,115 @@ class LandingController:
         lowest foot; None: the feet straight below); ``wind_W`` (3,): the wind estimate the
         drag is compensated with (None: still air)."""
         ref = landing_reference(self.plan, t, target, self.cfg)
-        level = self._level_now(p_W, v_W, target, R_WB)
+        level = self._level_now(p_W, v_W, target, R_WB, t)
+        self._applied = (np.zeros(3), np.zeros(3))
         if self.cfg.level_compensate and not level and self.cfg.level_lead_s > 0.0:
-            dp, dv = self.level_lead(p_W, v_W, target, R_WB, wind_W)
-            ref = LandingReference(ref.p_W + dp, ref.v_W + dv, ref.a_ff_W, ref.sample, ref.phase)
+            dp, dv, da = self.level_lead(t, p_W, v_W, target, R_WB, wind_W)
+            ref = LandingReference(ref.p_W + dp, ref.v_W + dv, ref.a_ff_W + da, ref.sample, ref.phase)
+            self._applied = (dp, dv)
         max_tilt = math.radians(self.cfg.level_tilt_deg if level else self.cfg.max_tilt_deg)
         cmd, _ = self._pc.update(dt, p_W, v_W, ref.p_W, ref.v_W, ref.a_ff_W, yaw=target.theta, max_tilt=max_tilt,
                                  wind_W=wind_W)
         return cmd, ref, ref.p_W - np.asarray(p_W, dtype=float)
 
-    def level_lead(self, p_W, v_W, target: TargetState, R_WB=None, wind_W=None) -> tuple[np.ndarray, np.ndarray]:
-        """(position, velocity) (3,) each [m, m/s] in W that the reference leads by before the
-        level-off. Once level, the thrust no longer holds the horizontal force the controller
-        was applying against the drag: the drag model on the air speed ``v - wind`` plus
-        the PID's integral, ``a_d`` (2,) [m/s^2]. With the attitude following the level
-        command at ``attitude_tau_s`` (tau) over the level-off's ``level_lead_s`` (T), the
-        vehicle loses ``a_d (T - tau (1 - e^(-T/tau)))`` of velocity and ``a_d (T^2/2 - tau T +
-        tau^2 (1 - e^(-T/tau)))`` of position against the deck (0.30 m/s and 1.7 cm in 15 m/s
-        of air, T 0.15 s): the lead, blended in linearly over the ``level_ramp_s`` before the
-        level-off is predicted to begin (the contact prediction of :meth:`levelling`)."""
+    def level_loss(self, p_W, v_W, target: TargetState, R_WB=None, wind_W=None,
+                   t: float | None = None) -> np.ndarray:
+        """(2,) [m/s] the horizontal velocity (W) the level-off will lose against the deck. Once
+        level, the thrust no longer holds the horizontal force the controller was applying
+        against the drag: the drag model on the air speed ``v - wind`` plus the PID's
+        integral, ``a_d`` (2,) [m/s^2]. The level-off lasts ``T``: ``level_lead_s`` plus the
+        time the lowest foot takes to descend by what levelling lifts it (a vehicle leaning
+        20 deg brings its front feet 3.6-4.3 cm lower than level: ~0.07 s more at 0.5 m/s;
+        the two contacts predicted by :meth:`contact_in`, at the time ``t`` [s]);
+        with the attitude following the level command at ``attitude_tau_s`` (tau) the vehicle
+        loses ``a_d (T - tau (1 - e^(-T/tau)))`` (0.56 m/s in 16 m/s of air, T 0.22 s)."""
         cfg, pc = self.cfg, self._pc.cfg
-        T, tau = cfg.level_lead_s, cfg.attitude_tau_s
+        T = cfg.level_lead_s + max(0.0, self.contact_in(p_W, v_W, target, None, t) -
+                                   self.contact_in(p_W, v_W, target, R_WB, t))
+        tau = cfg.attitude_tau_s
         u = np.asarray(v_W, dtype=float)[:2] - (0.0 if wind_W is None else np.asarray(wind_W, dtype=float)[:2])
         a_d = pc.drag_gain_xy(u[0], u[1]) * u + self._pc.integral_accel()[:2]
-        e = -math.expm1(-T / tau)
-        dv, dx = a_d * (T - tau * e), a_d * (0.5 * T * T - tau * T + tau * tau * e)
-        to_level = self.contact_in(p_W, v_W, target, R_WB) - T
-        w = min(1.0, max(0.0, 1.0 - to_level / cfg.level_ramp_s))
-        return np.array([w * dx[0], w * dx[1], 0.0]), np.array([w * dv[0], w * dv[1], 0.0])
+        return a_d * (T + tau * math.expm1(-T / tau))
 
-    def _level_now(self, p_W, v_W, target: TargetState, R_WB=None) -> bool:
+    def level_lead(self, t: float, p_W, v_W, target: TargetState, R_WB=None,
+                   wind_W=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(position, velocity, acceleration) (3,) each [m, m/s, m/s^2] in W that the reference
+        leads by before the level-off, so that the vehicle meets it with the speed it will lose
+        (:meth:`level_loss`) in hand and touches down at the deck's speed. Once the level-off is
+        predicted within ``level_ramp_s`` (R), the loss's component along the path ``dv`` is
+        latched (its axis turns with the deck) and gained at a
+        constant rate: ``tau`` s after that the lead is ``dv tau^2 / (2 R)``, ``dv tau / R``
+        and ``dv / R`` (after R: ``dv (tau - R/2)``, ``dv``, 0), consistent with each other so
+        that the position PID does not fight it (a velocity lead alone, without its
+        integral, was pulled back: measured). The vehicle is carried ahead by what the lead
+        and the surplus carry it, which the plan's end takes back (:func:`level_carry`). Across
+        the path (a crosswind's drag: 0.1-0.15 m/s in 5 m/s of it) the loss is left to the
+        PID: led without an aim there, the touchdowns moved 8 cm upwind (measured)."""
+        zero = np.zeros(3)
+        if self._lead is None:
+            if self.contact_in(p_W, v_W, target, R_WB, t) - self.cfg.level_lead_s > self.cfg.level_ramp_s:
+                return zero, zero, zero
+            loss = self.level_loss(p_W, v_W, target, R_WB, wind_W, t)
+            self._lead = (float(t), float(loss @ target.e_x[:2]))
+        t0, along = self._lead
+        dv = along * target.e_x   # latched along the path: turns with the deck
+        R, tau = self.cfg.level_ramp_s, max(0.0, float(t) - t0)
+        if tau <= R:
+            return dv * (tau * tau / (2.0 * R)), dv * (tau / R), dv / R
+        return dv * (tau - 0.5 * R), dv, zero
+
+    @staticmethod
+    def _descent(v_W, target: TargetState) -> float:
+        """[m/s] the descent speed relative to the deck, at least 0.1 m/s (:meth:`levelling`)."""
+        return max(0.1, float(target.v_W[2]) - float(v_W[2]))
+
+    def _level_now(self, p_W, v_W, target: TargetState, R_WB=None, t: float | None = None) -> bool:
         """:meth:`levelling`, latched: once begun, this attempt stays level to the contact."""
-        self._levelled = self._levelled or self.levelling(p_W, v_W, target, R_WB)
+        self._levelled = self._levelled or self.levelling(p_W, v_W, target, R_WB, t)
         return self._levelled
 
-    def levelling(self, p_W, v_W, target: TargetState, R_WB=None) -> bool:
-        """Whether contact is predicted within ``level_lead_s``: the lowest foot's height above
-        the deck (own estimate minus the target's height; the feet turned by the attitude
-        ``R_WB`` (3, 3) when given: a vehicle leaning 20 deg forward brings its front feet
-        4.3 cm lower than level) over the descent speed relative to the deck (at least 0.1
-        m/s, so a hover just above it levels too)."""
+    def levelling(self, p_W, v_W, target: TargetState, R_WB=None, t: float | None = None) -> bool:
+        """Whether contact is predicted within ``level_lead_s`` (:meth:`contact_in`, at the time
+        ``t`` [s]; without it from the descent speed): of the lowest foot (own estimate minus
+        the target's height; the feet turned by the attitude ``R_WB`` (3, 3) when given: a
+        vehicle leaning 20 deg forward brings its front feet 4.3 cm lower than level; the
+        descent speed at least 0.1 m/s, so a hover just above the deck levels too)."""
         lead = self.cfg.level_lead_s
-        return lead > 0.0 and self.contact_in(p_W, v_W, target, R_WB) <= lead
+        return lead > 0.0 and self.contact_in(p_W, v_W, target, R_WB, t) <= lead
 
-    def contact_in(self, p_W, v_W, target: TargetState, R_WB=None) -> float:
-        """[s] predicted time to contact: the lowest foot's height above the deck over the
-        descent speed relative to it, at least 0.1 m/s (:meth:`levelling`)."""
+    def contact_in(self, p_W, v_W, target: TargetState, R_WB=None, t: float | None = None) -> float:
+        """[s] predicted time to contact of the lowest foot (the feet turned by ``R_WB``), by
+        ``contact_prediction``: "descent", its height above the deck over the descent speed
+        relative to it (at least 0.1 m/s); "plan" (with the time ``t`` [s]), when it
+        reaches the deck descending as the plan's reference does from now on (its node
+        heights, then ``final_descent_speed``) plus the vehicle's vertical speed error from
+        the reference's now, held (the PID takes it out more slowly than the last 0.2 s; a
+        vehicle descending faster than its plan must not level late). The plan's end flares
+        the descent (its end state has no vertical speed), so the last 0.4 m take twice as
+        long as the descent speed says (traced in a headwind: predicted 0.2 s, came 0.41 s)."""
         feet_z = self.feet_B[:, 2] if R_WB is None else self.feet_B @ np.asarray(R_WB, dtype=float)[2]
         h = float(p_W[2]) - float(target.p_W[2]) + float(np.min(feet_z))
-        descent = max(0.1, float(target.v_W[2]) - float(v_W[2]))
-        return h / descent
+        if self.cfg.contact_prediction == "plan" and t is not None:
+            tc = self._plan_contact_in(float(t), h, float(v_W[2]) - float(target.v_W[2]))
+            if tc is not None:
+                return tc
+        return h / self._descent(v_W, target)
+
+    def _plan_contact_in(self, t: float, h: float, vz: float) -> float | None:
+        """[s] when a foot ``h`` [m] above the deck now, descending at ``vz`` [m/s] (up
+        positive, relative to the deck), reaches it along the plan's reference from ``t`` on
+        with the speed error held (None: not within 3 s)."""
+        plan, step = self.plan, 0.01
+        ts = t + np.arange(0.0, 3.0, step)
+        after = ts >= plan.t_end
+        z = np.where(after, float(plan.z[-1]) - self.cfg.final_descent_speed * (ts - plan.t_end),
+                     np.interp(ts, plan.t, plan.z))
+        zdot_ref = -self.cfg.final_descent_speed if after[0] else float(np.interp(t, plan.t, plan.zdot))
+        foot = h + (z - z[0]) + (vz - zdot_ref) * (ts - t)
+        below = np.flatnonzero(foot <= 0.0)
+        if below.size == 0:
+            return None
+        k = int(below[0])
+        if k == 0:
+            return 0.0
+        return step * (k - 1 + foot[k - 1] / (foot[k - 1] - foot[k]))

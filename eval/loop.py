@@ -592,6 +592,7 @@ class ClosedLoop:
         self.own: NavState | None = None   # the flight software's own-state estimate (navigation)
         self.in_flight: list[InFlight] = []
         self.land: LandingController | None = None
+        self.feet_B = _contact.feet_B(cfg.touchdown)   # its own gear's geometry (the level-off's lowest foot)
         self.plan: Plan | None = None
         self.last_plan_t = -1e9
         self.plan_failed_t = -1e9   # the last failed first plan (plan_retry_s)
@@ -847,20 +848,21 @@ class ClosedLoop:
             if t - self.plan_failed_t < cfg.plan_retry_s - 1e-9:
                 return
             plan = self.planner.plan(landing_request(t, q.p_W, q.v_W, target, cfg.landing, self.planner.cfg,
-                                                     wind_W=self.wind_W))
+                                                     wind_W=self.wind_W, feet_B=self.feet_B))
             self.plans.append(plan)
             if plan.success:
                 # The tracker's integral (the wind and drag it was holding off) carries over.
                 self.plan, self.last_plan_t = plan, t
                 self.land = LandingController(plan, cfg.landing, integral_accel=self.tracker.integral_accel(),
                                               gear_height=cfg.touchdown.gear_height,
-                                              feet_B=_contact.feet_B(cfg.touchdown))
+                                              feet_B=self.feet_B)
             else:  # keep tracking (hovering over the target) and try again plan_retry_s later
                 self.plan_failed_t = t
                 self.events.append(LoopEvent(t, "plan failed, tracking instead", plan.reason))
         elif t - self.last_plan_t >= cfg.replan_every_s and t < self.plan.t_end - cfg.replan_stop_s:
-            req = landing_request(t, q.p_W, q.v_W, target, cfg.landing, self.planner.cfg, horizon=self.plan.t_end - t,
-                                  wind_W=self.wind_W)
+            p0, v0 = self.land.unled(q.p_W, q.v_W)   # from where the plan alone has it (the level-off's lead)
+            req = landing_request(t, p0, v0, target, cfg.landing, self.planner.cfg, horizon=self.plan.t_end - t,
+                                  wind_W=self.wind_W, feet_B=self.feet_B)
             new = self.planner.replan(req, self.plan)
             self.plans.append(new)
             if new.success:

@@ -85,29 +85,151 @@ def test_the_lowest_foot_of_a_leaning_vehicle_predicts_the_contact(plan_14):
     assert not ctl.levelling(p, v, target) and ctl.levelling(p, v, target, lean)
 
 
-def test_the_reference_leads_by_what_the_level_off_will_lose(plan_14):
+def test_the_level_off_loses_the_drag_it_was_holding(plan_14):
     # a 14 m/s deck in a 5 m/s headwind: 19 m/s of air, the compensated drag (0.13 + 0.0086 * 19)
-    # * 19 = 5.58 m/s^2; over a 0.15 s level-off with a 0.1 s attitude lag the vehicle loses
-    # 5.58 * 0.0723 = 0.40 m/s and 5.58 * 0.0040 = 2.2 cm: the reference leads by both once
-    # the level-off is within its ramp, not before
-    cfg = LandingConfig(level_lead_s=0.15, level_compensate=True, level_ramp_s=0.5)
+    # * 19 = 5.58 m/s^2; level (no lifted foot), the level-off lasts level_lead_s (0.15 s) and,
+    # behind a 0.1 s attitude lag, loses 5.58 * (0.15 - 0.1 (1 - e^-1.5)) = 0.40 m/s
+    cfg = LandingConfig(level_lead_s=0.15, level_compensate=True)
     ctl = LandingController(plan_14, cfg, gear_height=0.2)
     target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
     v, wind = np.array([14.0, 0.0, -0.5]), np.array([-5.0, 0.0, 0.0])
     a_d = (0.13 + 0.0086 * 19.0) * 19.0
-    e = -math.expm1(-1.5)
-    for height, share in ((0.5, 0.0), (0.2, 1.0 - (0.4 - 0.15) / 0.5), (0.1, 0.9), (0.07, 1.0)):
-        dp, dv = ctl.level_lead(np.array([0.0, 0.0, 0.7 + height]), v, target, wind_W=wind)
-        np.testing.assert_allclose(dv, [share * a_d * (0.15 - 0.1 * e), 0.0, 0.0], atol=1e-9)
-        np.testing.assert_allclose(dp, [share * a_d * (0.5 * 0.15 ** 2 - 0.015 + 0.01 * e), 0.0, 0.0], atol=1e-9)
-    # still air: the lead of the drag at 14 m/s only
-    dv_still = ctl.level_lead(np.array([0.0, 0.0, 0.77]), v, target)[1]
-    assert dv_still[0] == pytest.approx((0.13 + 0.0086 * 14.0) * 14.0 * (0.15 - 0.1 * e), rel=1e-9)
+    loss = ctl.level_loss(np.array([0.0, 0.0, 0.9]), v, target, wind_W=wind)
+    np.testing.assert_allclose(loss, [a_d * (0.15 + 0.1 * math.expm1(-1.5)), 0.0], atol=1e-9)
+    assert ctl.level_loss(np.array([0.0, 0.0, 0.9]), v, target)[0] == pytest.approx(
+        (0.13 + 0.0086 * 14.0) * 14.0 * (0.15 + 0.1 * math.expm1(-1.5)), rel=1e-9)    # still air
+    # leaning 20 deg, the front feet 4.3 cm lower: levelling lifts them, the contact comes
+    # 0.043 / 0.5 s later and the level-off lasts that much longer
+    from alight.scenes.contact import TouchdownConfig, feet_B
+    lean = np.array([[math.cos(0.349), 0.0, math.sin(0.349)], [0.0, 1.0, 0.0], [-math.sin(0.349), 0.0, math.cos(0.349)]])
+    gear = LandingController(plan_14, cfg, gear_height=0.2, feet_B=feet_B(TouchdownConfig()))
+    T = 0.15 + (0.16 * math.sin(0.349) + 0.2 * math.cos(0.349) - 0.2) / 0.5
+    got = gear.level_loss(np.array([0.0, 0.0, 0.9]), v, target, lean, wind)
+    np.testing.assert_allclose(got, [a_d * (T + 0.1 * math.expm1(-T / 0.1)), 0.0], atol=1e-9)
+
+
+def test_the_reference_leads_by_what_the_level_off_will_lose(plan_14):
+    # once the level-off is within level_ramp_s, the loss is latched and gained at a constant
+    # rate: the lead's position, velocity and acceleration are consistent with each other
+    # (the velocity the derivative of the position, the acceleration of the velocity); the
+    # contact predicted from the descent speed here (the plan's prediction: its own test)
+    cfg = LandingConfig(level_lead_s=0.15, level_compensate=True, level_ramp_s=0.5, contact_prediction="descent")
+    ctl = LandingController(plan_14, cfg, gear_height=0.2)
+    target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
+    v, wind = np.array([14.0, 0.0, -0.5]), np.array([-5.0, 0.0, 0.0])
+    far = ctl.level_lead(0.0, np.array([0.0, 0.0, 0.7 + 0.5]), v, target, wind_W=wind)   # contact in 1 s
+    assert all(np.all(x == 0.0) for x in far)
+    p0 = np.array([0.0, 0.0, 0.7 + 0.3])                                    # contact in 0.6 s: the ramp begins
+    loss = ctl.level_loss(p0, v, target, wind_W=wind)
+    dv_end = np.array([loss[0], loss[1], 0.0])
+    ts = np.linspace(0.0, 0.8, 81)
+    # later calls see other heights and winds: the latched lead ignores them
+    leads = [ctl.level_lead(1.0 + t, p0 - [0.0, 0.0, 0.4 * t], v, target, wind_W=wind * (1 + t)) for t in ts]
+    dp, dv, da = (np.array([x[i] for x in leads]) for i in range(3))
+    np.testing.assert_allclose(dp[0], 0.0, atol=1e-12)
+    np.testing.assert_allclose(dv[50], dv_end, atol=1e-12)                   # the loss gained after 0.5 s
+    np.testing.assert_allclose(dv[80], dv_end, atol=1e-12)                   # and held
+    np.testing.assert_allclose(np.gradient(dp[:, 0], ts), dv[:, 0], atol=0.02 * dv_end[0])
+    np.testing.assert_allclose(np.gradient(dv[1:50, 0], ts[1:50]), da[1:50, 0], atol=1e-9)
+    np.testing.assert_allclose(da[60:, 0], 0.0, atol=1e-12)
     # in the command: the reference moves ahead by dp (the error the controller returns)
     t = plan_14.t_end
     tgt = TargetState((14.0 * t, 0.0, 0.5), 0.0, 14.0)
-    p = np.array([14.0 * t, 0.0, 0.8])
+    p = np.array([14.0 * t, 0.0, 1.1])        # the gear 0.4 m above the deck: contact in 0.8 s
+    lead = LandingController(plan_14, cfg, gear_height=0.2)
     plain = LandingController(plan_14, dataclasses.replace(cfg, level_compensate=False), gear_height=0.2)
-    e_plain = plain.update(t, 0.02, p, v, tgt, wind_W=wind)[2]
-    e_lead = ctl.update(t, 0.02, p, v, tgt, wind_W=wind)[2]
-    np.testing.assert_allclose(e_lead - e_plain, ctl.level_lead(p, v, tgt, wind_W=wind)[0], atol=1e-12)
+    for k in range(21):                       # to 0.4 s before the contact, not level yet
+        tk, pk = t + 0.02 * k, p + np.array([14.0 * 0.02 * k, 0.0, -0.5 * 0.02 * k])
+        tgk = TargetState((14.0 * tk, 0.0, 0.5), 0.0, 14.0)
+        e_plain = plain.update(tk, 0.02, pk, v, tgk, wind_W=wind)[2]
+        e_lead = lead.update(tk, 0.02, pk, v, tgk, wind_W=wind)[2]
+    assert lead._lead is not None
+    expect = lead.level_lead(tk, pk, v, tgk, wind_W=wind)[0]
+    assert expect[0] > 0.01
+    np.testing.assert_allclose(e_lead - e_plain, expect, atol=1e-12)
+
+
+def test_the_plan_predicts_the_contact_through_its_flare(plan_14):
+    # the plan ends with no vertical speed: its last half metre takes longer than the descent
+    # speed says. From the plan's own reference, the "plan" prediction finds when the gear
+    # (0.2 m under the body) reaches the deck along the plan (then final_descent_speed)
+    from alight.control.planner import plan_sample
+    cfg = LandingConfig(contact_prediction="plan")
+    ctl = LandingController(plan_14, cfg, gear_height=0.2)
+    target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
+    ts = np.arange(plan_14.t[0], plan_14.t_end + 2.0, 0.001)
+    z = np.array([plan_sample(plan_14, t).z if t < plan_14.t_end
+                  else plan_14.z[-1] - cfg.final_descent_speed * (t - plan_14.t_end) for t in ts])
+    t_contact = ts[np.argmax(z <= 0.2)]
+    for before in (0.6, 0.4, 0.2):
+        t = t_contact - before
+        s = plan_sample(plan_14, t)
+        p, v = np.array([0.0, 0.0, 0.5 + s.z]), np.array([14.0, 0.0, s.zdot])
+        assert ctl.contact_in(p, v, target, t=t) == pytest.approx(before, abs=0.015)   # the nodes' interpolation
+        # the descent-speed rule (and a call without the time) predicts it sooner
+        descent = LandingController(plan_14, LandingConfig(contact_prediction="descent"), gear_height=0.2)
+        assert descent.contact_in(p, v, target, t=t) < before - 0.02
+        assert ctl.contact_in(p, v, target) == pytest.approx((s.z - 0.2) / max(0.1, -s.zdot), rel=1e-9)
+
+
+def test_a_vehicle_descending_faster_than_its_plan_is_predicted_to_touch_sooner(plan_14):
+    # the vertical speed error from the reference is held: 0.3 m/s faster than the plan
+    # brings the contact forward (a late level-off touched down leaning 7-8 deg and tipped)
+    from alight.control.planner import plan_sample
+    ctl = LandingController(plan_14, LandingConfig(contact_prediction="plan"), gear_height=0.2)
+    target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
+    t = plan_14.t_end - 0.8
+    s = plan_sample(plan_14, t)
+    p = np.array([0.0, 0.0, 0.5 + s.z])
+    on_plan = ctl.contact_in(p, np.array([14.0, 0.0, s.zdot]), target, t=t)
+    faster = ctl.contact_in(p, np.array([14.0, 0.0, s.zdot - 0.3]), target, t=t)
+    assert faster < on_plan - 0.05
+    # and no later than at the faster speed held with the plan's flare added: between the two
+    assert faster > (s.z - 0.2) / (0.3 - s.zdot) - 1e-9
+
+
+def test_the_plan_ends_behind_the_tag_by_what_the_lead_carries():
+    # 15 m/s of air: a_d = (0.13 + 0.0086 * 15) * 15 = 3.885 m/s^2 leans the vehicle 21.6 deg;
+    # levelling lifts the front feet (0.16 m ahead, 0.2 m down) by 4.5 cm, 0.09 s at 0.5 m/s:
+    # T = 0.24 s, the loss dv = a_d (T - 0.1 (1 - e^-2.4)) and the carry dv R/2 + dv T - the
+    # position lost during the level-off
+    from alight.control.landing import level_carry
+    from alight.scenes.contact import TouchdownConfig, feet_B
+    cfg = LandingConfig(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5)
+    feet = feet_B(TouchdownConfig())
+    a_d = (0.13 + 0.0086 * 15.0) * 15.0
+    th = math.atan2(a_d, 9.81)
+    lift = 0.16 * math.sin(th) + 0.2 * math.cos(th) - 0.2
+    T = 0.15 + lift / 0.5
+    e = -math.expm1(-T / 0.1)
+    dv = a_d * (T - 0.1 * e)
+    want = dv * 0.25 + dv * T - a_d * (0.5 * T * T - 0.1 * T + 0.01 * e)
+    assert level_carry(cfg, 15.0, feet) == pytest.approx(want, rel=1e-9)
+    assert 0.15 < want < 0.25
+    assert level_carry(cfg, 15.0) < want                       # no feet given: no lift
+    # in the request: a 10 m/s deck in a 5 m/s headwind is 15 m/s of air
+    target = TargetState((0.0, 0.0, 0.5), 0.0, 10.0)
+    args = (0.0, [-1.0, 0.0, 2.5], [10.0, 0.0, 0.0], target)
+    req = landing_request(*args, cfg, PlannerConfig(), wind_W=[-5.0, 0.0, 0.0], feet_B=feet)
+    np.testing.assert_allclose(req.end, [-want, 0.0, cfg.end_height, 0.0], atol=1e-12)
+    for off in (dataclasses.replace(cfg, level_compensate=False), dataclasses.replace(cfg, level_aim=False)):
+        req = landing_request(*args, off, PlannerConfig(), wind_W=[-5.0, 0.0, 0.0], feet_B=feet)
+        np.testing.assert_allclose(req.end, [0.0, 0.0, cfg.end_height, 0.0], atol=1e-12)
+
+
+def test_a_re_plan_starts_from_the_state_less_the_lead(plan_14):
+    cfg = LandingConfig(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5)
+    ctl = LandingController(plan_14, cfg, gear_height=0.2)
+    t = plan_14.t_end
+    v = np.array([14.0, 0.0, -0.5])
+    for k in range(21):                       # as in the lead's test: 0.4 s before the contact
+        tk = t + 0.02 * k
+        pk = np.array([14.0 * tk, 0.0, 1.1 - 0.5 * 0.02 * k])
+        ctl.update(tk, 0.02, pk, v, TargetState((14.0 * tk, 0.0, 0.5), 0.0, 14.0))
+    dp, dv, _ = ctl.level_lead(tk, pk, v, TargetState((14.0 * tk, 0.0, 0.5), 0.0, 14.0))
+    p0, v0 = ctl.unled(pk, v)
+    np.testing.assert_allclose(p0, pk - dp, atol=1e-12)
+    np.testing.assert_allclose(v0, v - dv, atol=1e-12)
+    assert dv[0] > 0.1
+    plain = LandingController(plan_14, dataclasses.replace(cfg, level_compensate=False), gear_height=0.2)
+    np.testing.assert_allclose(plain.unled(pk, v)[0], pk, atol=0.0)

@@ -832,3 +832,29 @@ def test_trajectory_logs_the_platform_acceleration_and_the_model_probability():
     cfg = replace_path(cfg, "max_time_s", 4.0)
     res = ClosedLoop(cfg).run()
     assert all(math.isnan(r.accel_p) for r in res.rows) and max(abs(r.target_a) for r in res.rows) > 1.0
+
+
+def test_the_level_offs_lead_lands_a_fast_platform_at_its_speed():
+    # 14 m/s (the fast-geometric scenario, seeds 0-5): levelling before contact drops the
+    # thrust that held the drag; predicted along the plan's flared descent and gained before
+    # it (the defaults: contact_prediction "plan", level_compensate), the vehicle meets the
+    # deck at its speed; predicted from the descent speed and not led (the defaults before
+    # 2026-12-24) it levelled early and arrived behind the deck's pace. Measured: the median
+    # along-track speed relative to the deck at contact -0.05 against -0.32 m/s, every
+    # flight landed either way.
+    from alight.config import replace_path
+
+    med = {}
+    for led in (True, False):
+        vx = []
+        for seed in range(6):
+            cfg = replace_path(load_scenario("fast-geometric"), "seed", seed)
+            if not led:
+                cfg = replace_path(replace_path(cfg, "landing.level_compensate", False),
+                                   "landing.contact_prediction", "descent")
+            res = ClosedLoop(cfg).run()
+            assert res.touchdown is not None and res.touchdown.success, (led, seed, res.status)
+            vx.append(float(res.touchdown.v_rel_W[0]))    # the road runs along +x
+        med[led] = float(np.median(vx))
+    assert abs(med[True]) < 0.15 and med[False] < -0.2, med
+    assert med[True] > med[False] + 0.2, med
