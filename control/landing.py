@@ -136,34 +136,42 @@ def landing_frame(t: float, target: TargetState) -> LandingFrame:
 
 def landing_request(t: float, p_W, v_W, target: TargetState, cfg: LandingConfig = LandingConfig(),
                     planner_cfg: PlannerConfig = PlannerConfig(), horizon: float | None = None,
-                    wind_W=None, feet_B=None) -> PlanRequest:
+                    wind_W=None, feet_B=None, integral_W=None) -> PlanRequest:
     """The planning problem from the quadrotor at ``p_W``, ``v_W`` (3,) [m, m/s] in W
     at time ``t`` [s] to the deck: end ``[-c, 0, end_height, 0]`` (zero relative velocity;
     ``c`` 0, the tag centre, unless the level-off's lead will carry the vehicle ahead:
-    :func:`level_carry`, with the gear's ``feet_B`` (n, 3) [m]); ``horizon`` [s] defaults to
+    :func:`level_carry`, with the gear's ``feet_B`` (n, 3) [m] and the position PID's
+    integral ``integral_W`` (3,) [m/s^2], the disturbance it holds, which the level-off
+    loses too); ``horizon`` [s] defaults to
     :func:`horizon_for`. The plan's drag acts on the platform's speed less the wind
     estimate ``wind_W`` (3,) [m/s] along its heading (None: still air): a headwind's drag is
     budgeted in the plan's lean."""
     frame = landing_frame(t, target)
     start = frame.state_from_W(t, p_W, v_W)
     v_air = float(target.v) - (0.0 if wind_W is None else float(np.asarray(wind_W, dtype=float) @ target.e_x))
-    carry = level_carry(cfg, v_air, feet_B) if cfg.level_compensate and cfg.level_aim else 0.0
+    held = 0.0 if integral_W is None else float(np.asarray(integral_W, dtype=float)[:2] @ target.e_x[:2])
+    lead = cfg.level_compensate and cfg.level_aim and cfg.level_lead_s > 0.0
+    carry = level_carry(cfg, v_air, feet_B, held) if lead else 0.0
     end = np.array([-carry, 0.0, cfg.end_height, 0.0])
     T = horizon_for(start, end, planner_cfg) if horizon is None else float(horizon)
     return PlanRequest(start=start, end=end, horizon=T, v_platform=v_air, t0=float(t))
 
 
-def level_carry(cfg: LandingConfig, v_air: float, feet_B=None) -> float:
+def level_carry(cfg: LandingConfig, v_air: float, feet_B=None, held: float = 0.0) -> float:
     """[m] how far ahead of the plan's end the level-off's lead carries the vehicle along the
-    track by the contact, in steady flight at the air speed ``v_air`` [m/s] along it: the drag
-    held, ``a_d = drag_gain(v_air) v_air``, leans the vehicle ``atan(a_d / g)``, so that
+    track by the contact, in steady flight at the air speed ``v_air`` [m/s] along it, the
+    lead's speed gained in exactly ``level_ramp_s`` and followed: the force held, ``a_d =
+    drag_gain(v_air) v_air + held`` (the PID's integral along the track [m/s^2]), leans the
+    vehicle ``atan(a_d / g)`` (pitch only; a crosswind's roll left out), so that
     levelling lifts its lowest foot (of ``feet_B`` (n, 3) [m] in B; none: no lift) and the
-    level-off lasts ``T = level_lead_s + lift / contact_descent_mps``; it loses ``dv = a_d (T -
+    level-off lasts ``T = level_lead_s + lift / contact_descent_mps`` (an assumed descent
+    speed at contact; :meth:`LandingController.level_loss` predicts it along the plan); it
+    loses ``dv = a_d (T -
     tau (1 - e^(-T/tau)))`` (:meth:`LandingController.level_loss`), gained over
     ``level_ramp_s`` (R) first: carried ``dv R / 2`` during the gain and ``dv T - a_d (T^2/2 -
     tau T + tau^2 (1 - e^(-T/tau)))`` while it is lost (23 cm in 15 m/s of air, 20 cm at 14 m/s)."""
     pc, tau = cfg.position, cfg.attitude_tau_s
-    a_d = pc.drag_gain_xy(v_air, 0.0) * v_air
+    a_d = pc.drag_gain_xy(v_air, 0.0) * v_air + float(held)
     lift = 0.0
     if feet_B is not None:
         feet = np.asarray(feet_B, dtype=float).reshape(-1, 3)
@@ -254,10 +262,11 @@ class LandingController:
         against the drag: the drag model on the air speed ``v - wind`` plus the PID's
         integral, ``a_d`` (2,) [m/s^2]. The level-off lasts ``T``: ``level_lead_s`` plus the
         time the lowest foot takes to descend by what levelling lifts it (a vehicle leaning
-        20 deg brings its front feet 3.6-4.3 cm lower than level: ~0.07 s more at 0.5 m/s;
+        20 deg brings its front feet 3.6-4.3 cm lower than level: ~0.08 s more at 0.5 m/s;
         the two contacts predicted by :meth:`contact_in`, at the time ``t`` [s]);
         with the attitude following the level command at ``attitude_tau_s`` (tau) the vehicle
-        loses ``a_d (T - tau (1 - e^(-T/tau)))`` (0.56 m/s in 16 m/s of air, T 0.22 s)."""
+        loses ``a_d (T - tau (1 - e^(-T/tau)))`` (0.56 m/s in 16 m/s of air at T 0.22 s, 0.66
+        at T 0.245 s: a 23.6 deg lean's front feet 4.7 cm lower, at 0.5 m/s)."""
         cfg, pc = self.cfg, self._pc.cfg
         T = cfg.level_lead_s + max(0.0, self.contact_in(p_W, v_W, target, None, t) -
                                    self.contact_in(p_W, v_W, target, R_WB, t))
@@ -272,11 +281,13 @@ class LandingController:
         leads by before the level-off, so that the vehicle meets it with the speed it will lose
         (:meth:`level_loss`) in hand and touches down at the deck's speed. Once the level-off is
         predicted within ``level_ramp_s`` (R), the loss's component along the path ``dv`` is
-        latched (its axis turns with the deck) and gained at a
-        constant rate: ``tau`` s after that the lead is ``dv tau^2 / (2 R)``, ``dv tau / R``
-        and ``dv / R`` (after R: ``dv (tau - R/2)``, ``dv``, 0), consistent with each other so
-        that the position PID does not fight it (a velocity lead alone, without its
-        integral, was pulled back: measured). The vehicle is carried ahead by what the lead
+        latched (its axis turns with the deck) and gained at a constant rate: ``s`` seconds
+        after that the lead is ``dv s^2 / (2 R)``, ``dv s / R`` and ``dv / R``; then held
+        (``dv (s - R/2)``, ``dv``, 0) while the level-off has not come, for at most another R,
+        and given back over a third R if it still has not (the lead then stays at ``2 R dv``):
+        position, velocity and acceleration consistent with each other so that the position
+        PID does not fight them (a velocity lead alone, without its integral, was pulled
+        back: measured), and bounded when the level-off comes late. The vehicle is carried ahead by what the lead
         and the surplus carry it, which the plan's end takes back (:func:`level_carry`). Across
         the path (a crosswind's drag: 0.1-0.15 m/s in 5 m/s of it) the loss is left to the
         PID: led without an aim there, the touchdowns moved 8 cm upwind (measured)."""
@@ -288,10 +299,16 @@ class LandingController:
             self._lead = (float(t), float(loss @ target.e_x[:2]))
         t0, along = self._lead
         dv = along * target.e_x   # latched along the path: turns with the deck
-        R, tau = self.cfg.level_ramp_s, max(0.0, float(t) - t0)
-        if tau <= R:
-            return dv * (tau * tau / (2.0 * R)), dv * (tau / R), dv / R
-        return dv * (tau - 0.5 * R), dv, zero
+        R = self.cfg.level_ramp_s
+        u = max(0.0, float(t) - t0) / R
+        if u <= 1.0:     # gaining the speed
+            return dv * (R * u * u / 2.0), dv * u, dv / R
+        if u <= 2.0:     # holding it (the level-off predicted within R came late)
+            return dv * (R * (u - 0.5)), dv, zero
+        if u <= 3.0:     # still not level: give it back, so the lead stops at 2 R dv
+            w = u - 2.0
+            return dv * (R * (1.5 + w - w * w / 2.0)), dv * (1.0 - w), -dv / R
+        return dv * (2.0 * R), zero, zero
 
     @staticmethod
     def _descent(v_W, target: TargetState) -> float:

@@ -848,7 +848,8 @@ class ClosedLoop:
             if t - self.plan_failed_t < cfg.plan_retry_s - 1e-9:
                 return
             plan = self.planner.plan(landing_request(t, q.p_W, q.v_W, target, cfg.landing, self.planner.cfg,
-                                                     wind_W=self.wind_W, feet_B=self.feet_B))
+                                                     wind_W=self.wind_W, feet_B=self.feet_B,
+                                                     integral_W=self.tracker.integral_accel()))
             self.plans.append(plan)
             if plan.success:
                 # The tracker's integral (the wind and drag it was holding off) carries over.
@@ -862,7 +863,7 @@ class ClosedLoop:
         elif t - self.last_plan_t >= cfg.replan_every_s and t < self.plan.t_end - cfg.replan_stop_s:
             p0, v0 = self.land.unled(q.p_W, q.v_W)   # from where the plan alone has it (the level-off's lead)
             req = landing_request(t, p0, v0, target, cfg.landing, self.planner.cfg, horizon=self.plan.t_end - t,
-                                  wind_W=self.wind_W, feet_B=self.feet_B)
+                                  wind_W=self.wind_W, feet_B=self.feet_B, integral_W=self.land.integral_accel())
             new = self.planner.replan(req, self.plan)
             self.plans.append(new)
             if new.success:

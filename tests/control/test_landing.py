@@ -132,6 +132,24 @@ def test_the_reference_leads_by_what_the_level_off_will_lose(plan_14):
     np.testing.assert_allclose(np.gradient(dp[:, 0], ts), dv[:, 0], atol=0.02 * dv_end[0])
     np.testing.assert_allclose(np.gradient(dv[1:50, 0], ts[1:50]), da[1:50, 0], atol=1e-9)
     np.testing.assert_allclose(da[60:, 0], 0.0, atol=1e-12)
+    # a level-off that never comes: held for another R, given back over a third, then 2 R dv
+    late = [ctl.level_lead(1.0 + t, p0, v, target, wind_W=wind) for t in (1.25, 1.6, 2.0)]
+    np.testing.assert_allclose(late[0][1], 0.5 * dv_end, atol=1e-12)
+    np.testing.assert_allclose(late[0][2], -dv_end / 0.5, atol=1e-12)
+    for lead in late[1:]:
+        np.testing.assert_allclose(lead[0], 2 * 0.5 * dv_end, atol=1e-12)
+        np.testing.assert_allclose(lead[1], 0.0, atol=1e-12)
+    ss = np.linspace(0.0, 2.0, 2001)
+    prof = [ctl.level_lead(1.0 + t, p0, v, target, wind_W=wind) for t in ss]
+    pos, vel = np.array([x[0][0] for x in prof]), np.array([x[1][0] for x in prof])
+    np.testing.assert_allclose(np.gradient(pos, ss), vel, atol=1e-3 * dv_end[0])   # consistent throughout
+    # along the path: a deck heading north is led north
+    north = TargetState((0.0, 0.0, 0.5), math.pi / 2, 14.0)
+    ctl_n = LandingController(plan_14, cfg, gear_height=0.2)
+    v_n = np.array([0.0, 14.0, -0.5])
+    ctl_n.level_lead(1.0, p0, v_n, north, wind_W=np.array([0.0, -5.0, 0.0]))
+    dp_n, dv_n, _ = ctl_n.level_lead(1.5, p0, v_n, north, wind_W=np.array([0.0, -5.0, 0.0]))
+    np.testing.assert_allclose(dv_n, [0.0, dv_end[0], 0.0], atol=1e-9)
     # in the command: the reference moves ahead by dp (the error the controller returns)
     t = plan_14.t_end
     tgt = TargetState((14.0 * t, 0.0, 0.5), 0.0, 14.0)
@@ -165,7 +183,7 @@ def test_the_plan_predicts_the_contact_through_its_flare(plan_14):
         t = t_contact - before
         s = plan_sample(plan_14, t)
         p, v = np.array([0.0, 0.0, 0.5 + s.z]), np.array([14.0, 0.0, s.zdot])
-        assert ctl.contact_in(p, v, target, t=t) == pytest.approx(before, abs=0.015)   # the nodes' interpolation
+        assert ctl.contact_in(p, v, target, t=t) == pytest.approx(before, abs=0.002)   # the nodes' interpolation
         # the descent-speed rule (and a call without the time) predicts it sooner
         descent = LandingController(plan_14, LandingConfig(contact_prediction="descent"), gear_height=0.2)
         assert descent.contact_in(p, v, target, t=t) < before - 0.02
@@ -207,12 +225,20 @@ def test_the_plan_ends_behind_the_tag_by_what_the_lead_carries():
     assert level_carry(cfg, 15.0, feet) == pytest.approx(want, rel=1e-9)
     assert 0.15 < want < 0.25
     assert level_carry(cfg, 15.0) < want                       # no feet given: no lift
+    assert level_carry(cfg, 15.0, feet, held=0.5) > want       # the PID's integral is lost too
+    # the closed form against the motion it describes, integrated: the speed gained at a
+    # constant rate over R, then lost behind the first-order attitude over T
+    R, dt = 0.5, 1e-5
+    s_ = np.arange(0.0, R + T, dt)
+    u = np.where(s_ < R, dv * s_ / R, dv - a_d * ((s_ - R) + 0.1 * np.expm1(-(s_ - R) / 0.1)))
+    assert float(np.sum(u) * dt) == pytest.approx(want, abs=1e-4)
     # in the request: a 10 m/s deck in a 5 m/s headwind is 15 m/s of air
     target = TargetState((0.0, 0.0, 0.5), 0.0, 10.0)
     args = (0.0, [-1.0, 0.0, 2.5], [10.0, 0.0, 0.0], target)
     req = landing_request(*args, cfg, PlannerConfig(), wind_W=[-5.0, 0.0, 0.0], feet_B=feet)
     np.testing.assert_allclose(req.end, [-want, 0.0, cfg.end_height, 0.0], atol=1e-12)
-    for off in (dataclasses.replace(cfg, level_compensate=False), dataclasses.replace(cfg, level_aim=False)):
+    for off in (dataclasses.replace(cfg, level_compensate=False), dataclasses.replace(cfg, level_aim=False),
+                dataclasses.replace(cfg, level_lead_s=0.0)):             # no level-off: nothing led
         req = landing_request(*args, off, PlannerConfig(), wind_W=[-5.0, 0.0, 0.0], feet_B=feet)
         np.testing.assert_allclose(req.end, [0.0, 0.0, cfg.end_height, 0.0], atol=1e-12)
 
