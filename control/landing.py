@@ -12,7 +12,10 @@ turn with the heading at the yaw rate omega (:meth:`~alight.control.pid.TargetSt
     v_ref = v_tag + xdot e_x + zdot e_z + (omega x) e_y      (lateral offset 0)
     a_ff  = xddot e_x + zddot e_z + a_tag + (2 omega xdot) e_y - (omega^2 x) e_x
 
-with ``a_tag`` the target's forward and centripetal ``v omega e_y`` acceleration. The
+with ``a_tag`` the target's forward and centripetal ``v omega e_y`` acceleration. Before
+the level-off (:meth:`LandingController.level_lead`) the reference also leads by the
+speed the level-off will lose to the drag, and the plan then ends behind the tag by what
+that lead carries the vehicle ahead (:func:`level_carry`), not at the tag centre. The
 plan itself is solved in the x-z plane without the frame's rotation terms (its dynamics
 do not see them: at 10 m/s on a 30 m circle the Coriolis term 2 omega xdot is
 0.7 m/s^2 at 1 m/s of relative speed, which the feed-forward above supplies and the
@@ -85,8 +88,9 @@ class LandingConfig:
     contact_prediction: str = param("plan", choices=("descent", "plan"),
                                     doc="how the level-off predicts the contact (:meth:`LandingController.contact_in`): "
                                         "along the plan's descent, which flares at its end (since 2026-12-24), or "
-                                        "the lowest foot's height over the descent speed now (before: it levelled "
-                                        "~0.2 s early, and lost the pace of 0.4 s of unopposed drag)")
+                                        "the lowest foot's height over the descent speed now (before: traced in a "
+                                        "headwind it levelled 0.41 s before the contact instead of 0.15 s and lost "
+                                        "the pace of 0.4 s of unopposed drag)")
     level_tilt_deg: float = param(0.0, ge=0.0, lt=90.0,
                                   doc="[deg] the tilt limit of the level-off (0: level)")
     level_compensate: bool = param(True, doc="before the level-off, lead the reference by what the level-off "
@@ -103,7 +107,8 @@ class LandingConfig:
                                       "tag, not ahead of it")
     contact_descent_mps: float = param(0.5, gt=0.0, le=3.0,
                                        doc="[m/s] the descent speed at contact :func:`level_carry` assumes for the "
-                                           "lifted foot's time (measured: a median 0.5 m/s in the headwind cell)")
+                                           "lifted foot's time (measured: a median 0.5-0.6 m/s at first contact in "
+                                           "the headwind cell, with either contact prediction)")
     attitude_tau_s: float = param(0.1, gt=0.0, le=2.0,
                                   doc="[s] the autopilot's attitude time constant the level-off's loss is predicted "
                                       "with (its own airframe's: the M100 plant's tau_attitude)")
@@ -233,7 +238,8 @@ class LandingController:
         return np.asarray(p_W, dtype=float) - dp, np.asarray(v_W, dtype=float) - dv
 
     def set_plan(self, plan: Plan) -> None:
-        """Switch to a re-plan; a failed plan raises ValueError and the current one is kept."""
+        """Switch to a re-plan; a failed plan raises ValueError and the current one is kept.
+        The level-off's lead stays latched across re-plans: plan them from :meth:`unled`."""
         if not plan.success:
             raise ValueError(f"LandingController.set_plan: the plan failed ({plan.reason})")
         self.plan = plan
@@ -242,7 +248,8 @@ class LandingController:
                wind_W=None) -> tuple[AttitudeCommand, LandingReference, np.ndarray]:
         """One step; ``R_WB`` (3, 3): the attitude the navigation reports (for the level-off's
         lowest foot; None: the feet straight below); ``wind_W`` (3,): the wind estimate the
-        drag is compensated with (None: still air)."""
+        drag is compensated with (None: still air). The reference returned, and the error
+        against it, include the level-off's lead (:meth:`level_lead`) while it is applied."""
         ref = landing_reference(self.plan, t, target, self.cfg)
         level = self._level_now(p_W, v_W, target, R_WB, t)
         self._applied = (np.zeros(3), np.zeros(3))
@@ -338,7 +345,9 @@ class LandingController:
         the reference's now, held (the PID takes it out more slowly than the last 0.2 s; a
         vehicle descending faster than its plan must not level late). The plan's end flares
         the descent (its end state has no vertical speed), so the last 0.4 m take twice as
-        long as the descent speed says (traced in a headwind: predicted 0.2 s, came 0.41 s)."""
+        long as the descent speed says (traced in a headwind: levelled at a predicted 0.15 s,
+        the contact came 0.41 s later). Without ``t``, or with no contact along the plan within
+        3 s (a climb), the descent-speed rule."""
         feet_z = self.feet_B[:, 2] if R_WB is None else self.feet_B @ np.asarray(R_WB, dtype=float)[2]
         h = float(p_W[2]) - float(target.p_W[2]) + float(np.min(feet_z))
         if self.cfg.contact_prediction == "plan" and t is not None:
