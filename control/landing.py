@@ -232,8 +232,8 @@ class LandingController:
     def unled(self, p_W, v_W) -> tuple[np.ndarray, np.ndarray]:
         """(position, velocity) (3,) each in W less the level-off's lead the last update applied
         (:meth:`level_lead`): where a re-plan must start from, so that the plan plus the lead
-        stays where the plan alone was (a re-plan from the led state, plus the lead again,
-        counted it twice)."""
+        stays where the plan alone was (a re-plan from the led state planned the lead's surplus
+        away, and the lead was added on top again: measured, the lead was lost)."""
         dp, dv = self._applied
         return np.asarray(p_W, dtype=float) - dp, np.asarray(v_W, dtype=float) - dv
 
