@@ -86,8 +86,8 @@ class LandingConfig:
                                     "2025: all feet meet the deck together; latched for the attempt; 0: land at "
                                     "the flight tilt)")
     contact_prediction: str = param("plan", choices=("descent", "plan"),
-                                    doc="how the level-off predicts the contact (:meth:`LandingController.contact_in`): "
-                                        "along the plan's descent, which flares at its end (since 2026-12-24), or "
+                                    doc="how the level-off predicts the contact "
+                                        "(:meth:`LandingController.contact_in`): along the plan's descent, which flares at its end (since 2026-12-24), or "
                                         "the lowest foot's height over the descent speed now (before: traced in a "
                                         "headwind it levelled 0.41 s before the contact instead of 0.15 s and lost "
                                         "the pace of 0.4 s of unopposed drag)")
@@ -294,8 +294,8 @@ class LandingController:
         and given back over a third R if it still has not (the lead then stays at ``2 R dv``):
         position, velocity and acceleration consistent with each other so that the position
         PID does not fight them (a velocity lead alone, without its integral, was pulled
-        back: measured), and bounded when the level-off comes late. The vehicle is carried ahead by what the lead
-        and the surplus carry it, which the plan's end takes back (:func:`level_carry`). Across
+        back: measured), and bounded when the level-off comes late. The lead and the surplus
+        carry the vehicle ahead, which the plan's end takes back (:func:`level_carry`). Across
         the path (a crosswind's drag: 0.1-0.15 m/s in 5 m/s of it) the loss is left to the
         PID: led without an aim there, the touchdowns moved 8 cm upwind (measured)."""
         zero = np.zeros(3)
