@@ -87,8 +87,8 @@ class LandingConfig:
                                     "the flight tilt)")
     contact_prediction: str = param("plan", choices=("descent", "plan"),
                                     doc="how the level-off predicts the contact "
-                                        "(:meth:`LandingController.contact_in`): along the plan's descent, which flares at its end (since 2026-12-24), or "
-                                        "the lowest foot's height over the descent speed now (before: traced in a "
+                                        "(:meth:`LandingController.contact_in`): along the plan's descent, which "
+                                        "flares at its end (since 2026-12-24), or the lowest foot's height over the descent speed now (before: traced in a "
                                         "headwind it levelled 0.41 s before the contact instead of 0.15 s and lost "
                                         "the pace of 0.4 s of unopposed drag)")
     level_tilt_deg: float = param(0.0, ge=0.0, lt=90.0,
@@ -171,21 +171,36 @@ def level_carry(cfg: LandingConfig, v_air: float, feet_B=None, held: float = 0.0
     levelling lifts its lowest foot (of ``feet_B`` (n, 3) [m] in B; none: no lift) and the
     level-off lasts ``T = level_lead_s + lift / contact_descent_mps`` (an assumed descent
     speed at contact; :meth:`LandingController.level_loss` predicts it along the plan); it
-    loses ``dv = a_d (T -
-    tau (1 - e^(-T/tau)))`` (:meth:`LandingController.level_loss`), gained over
-    ``level_ramp_s`` (R) first: carried ``dv R / 2`` during the gain and ``dv T - a_d (T^2/2 -
-    tau T + tau^2 (1 - e^(-T/tau)))`` while it is lost (23 cm in 15 m/s of air, 20 cm at 14 m/s)."""
-    pc, tau = cfg.position, cfg.attitude_tau_s
+    loses ``dv`` (:func:`_level_off_loss`), gained over ``level_ramp_s`` (R) first: carried
+    ``dv R / 2`` during the gain and ``dv T`` less the position lost while it is lost (23 cm
+    in 15 m/s of air, 20 cm at 14 m/s)."""
+    pc = cfg.position
     a_d = pc.drag_gain_xy(v_air, 0.0) * v_air + float(held)
     lift = 0.0
     if feet_B is not None:
         feet = np.asarray(feet_B, dtype=float).reshape(-1, 3)
         th = math.atan2(a_d, pc.g)   # nose down into the drag: the front feet go lower
-        lift = float(np.min(feet[:, 2])) - float(np.min(-math.sin(th) * feet[:, 0] + math.cos(th) * feet[:, 2]))
+        lift = _lowest_foot_z(feet) - _lowest_foot_z(feet, (-math.sin(th), 0.0, math.cos(th)))
     T = cfg.level_lead_s + max(0.0, lift) / cfg.contact_descent_mps
+    dv_per, dx_per = _level_off_loss(T, cfg.attitude_tau_s)
+    dv = a_d * dv_per
+    return dv * 0.5 * cfg.level_ramp_s + dv * T - a_d * dx_per
+
+
+def _level_off_loss(T: float, tau: float) -> tuple[float, float]:
+    """([s], [s^2]) per unit of the drag held [m/s^2]: the velocity and the position a vehicle
+    loses against the deck over a level-off of ``T`` [s] while its attitude follows the level
+    command at the time constant ``tau`` [s]: ``T - tau (1 - e^(-T/tau))`` and ``T^2/2 - tau T
+    + tau^2 (1 - e^(-T/tau))``."""
     e = -math.expm1(-T / tau)
-    dv = a_d * (T - tau * e)
-    return dv * 0.5 * cfg.level_ramp_s + dv * T - a_d * (0.5 * T * T - tau * T + tau * tau * e)
+    return T - tau * e, 0.5 * T * T - tau * T + tau * tau * e
+
+
+def _lowest_foot_z(feet_B: np.ndarray, up_B=None) -> float:
+    """[m] the lowest foot's height relative to the body origin, the feet ``feet_B`` (n, 3) in
+    B turned by the attitude whose world-up row is ``up_B`` (3,) (R_WB's last row; None:
+    level)."""
+    return float(np.min(feet_B[:, 2] if up_B is None else feet_B @ np.asarray(up_B, dtype=float)))
 
 
 def landing_reference(plan: Plan, t: float, target: TargetState,
@@ -251,10 +266,12 @@ class LandingController:
         drag is compensated with (None: still air). The reference returned, and the error
         against it, include the level-off's lead (:meth:`level_lead`) while it is applied."""
         ref = landing_reference(self.plan, t, target, self.cfg)
-        level = self._level_now(p_W, v_W, target, R_WB, t)
+        contact_s = self.contact_in(p_W, v_W, target, R_WB, t)   # once a step: the level-off and its lead
+        self._levelled = self._levelled or self.levelling(p_W, v_W, target, R_WB, t, contact_s=contact_s)
+        level = self._levelled   # latched: once begun, this attempt stays level to the contact
         self._applied = (np.zeros(3), np.zeros(3))
         if self.cfg.level_compensate and not level and self.cfg.level_lead_s > 0.0:
-            dp, dv, da = self.level_lead(t, p_W, v_W, target, R_WB, wind_W)
+            dp, dv, da = self.level_lead(t, p_W, v_W, target, R_WB, wind_W, contact_s=contact_s)
             ref = LandingReference(ref.p_W + dp, ref.v_W + dv, ref.a_ff_W + da, ref.sample, ref.phase)
             self._applied = (dp, dv)
         max_tilt = math.radians(self.cfg.level_tilt_deg if level else self.cfg.max_tilt_deg)
@@ -272,18 +289,17 @@ class LandingController:
         20 deg brings its front feet 3.6-4.3 cm lower than level: ~0.08 s more at 0.5 m/s;
         the two contacts predicted by :meth:`contact_in`, at the time ``t`` [s]);
         with the attitude following the level command at ``attitude_tau_s`` (tau) the vehicle
-        loses ``a_d (T - tau (1 - e^(-T/tau)))`` (0.56 m/s in 16 m/s of air at T 0.22 s, 0.66
+        loses ``a_d (T - tau (1 - e^(-T/tau)))`` (:func:`_level_off_loss`; 0.56 m/s in 16 m/s of air at T 0.22 s, 0.66
         at T 0.245 s: a 23.6 deg lean's front feet 4.7 cm lower, at 0.5 m/s)."""
         cfg, pc = self.cfg, self._pc.cfg
         T = cfg.level_lead_s + max(0.0, self.contact_in(p_W, v_W, target, None, t) -
                                    self.contact_in(p_W, v_W, target, R_WB, t))
-        tau = cfg.attitude_tau_s
         u = np.asarray(v_W, dtype=float)[:2] - (0.0 if wind_W is None else np.asarray(wind_W, dtype=float)[:2])
         a_d = pc.drag_gain_xy(u[0], u[1]) * u + self._pc.integral_accel()[:2]
-        return a_d * (T + tau * math.expm1(-T / tau))
+        return a_d * _level_off_loss(T, cfg.attitude_tau_s)[0]
 
-    def level_lead(self, t: float, p_W, v_W, target: TargetState, R_WB=None,
-                   wind_W=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def level_lead(self, t: float, p_W, v_W, target: TargetState, R_WB=None, wind_W=None,
+                   contact_s: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(position, velocity, acceleration) (3,) each [m, m/s, m/s^2] in W that the reference
         leads by before the level-off, so that the vehicle meets it with the speed it will lose
         (:meth:`level_loss`) in hand and touches down at the deck's speed. Once the level-off is
@@ -297,10 +313,13 @@ class LandingController:
         back: measured), and bounded when the level-off comes late. The lead and the surplus
         carry the vehicle ahead, which the plan's end takes back (:func:`level_carry`). Across
         the path (a crosswind's drag: 0.1-0.15 m/s in 5 m/s of it) the loss is left to the
-        PID: led without an aim there, the touchdowns moved 8 cm upwind (measured)."""
+        PID: led without an aim there, the touchdowns moved 8 cm upwind (measured).
+        ``contact_s``: :meth:`contact_in` at these arguments when the caller has it."""
         zero = np.zeros(3)
         if self._lead is None:
-            if self.contact_in(p_W, v_W, target, R_WB, t) - self.cfg.level_lead_s > self.cfg.level_ramp_s:
+            if contact_s is None:
+                contact_s = self.contact_in(p_W, v_W, target, R_WB, t)
+            if contact_s - self.cfg.level_lead_s > self.cfg.level_ramp_s:
                 return zero, zero, zero
             loss = self.level_loss(p_W, v_W, target, R_WB, wind_W, t)
             self._lead = (float(t), float(loss @ target.e_x[:2]))
@@ -322,19 +341,18 @@ class LandingController:
         """[m/s] the descent speed relative to the deck, at least 0.1 m/s (:meth:`levelling`)."""
         return max(0.1, float(target.v_W[2]) - float(v_W[2]))
 
-    def _level_now(self, p_W, v_W, target: TargetState, R_WB=None, t: float | None = None) -> bool:
-        """:meth:`levelling`, latched: once begun, this attempt stays level to the contact."""
-        self._levelled = self._levelled or self.levelling(p_W, v_W, target, R_WB, t)
-        return self._levelled
-
-    def levelling(self, p_W, v_W, target: TargetState, R_WB=None, t: float | None = None) -> bool:
+    def levelling(self, p_W, v_W, target: TargetState, R_WB=None, t: float | None = None,
+                  contact_s: float | None = None) -> bool:
         """Whether contact is predicted within ``level_lead_s`` (:meth:`contact_in`, at the time
         ``t`` [s]; without it from the descent speed): of the lowest foot (own estimate minus
         the target's height; the feet turned by the attitude ``R_WB`` (3, 3) when given: a
         vehicle leaning 20 deg forward brings its front feet 4.3 cm lower than level; the
-        descent speed at least 0.1 m/s, so a hover just above the deck levels too)."""
+        descent speed at least 0.1 m/s, so a hover just above the deck levels too).
+        ``contact_s``: :meth:`contact_in` at these arguments when the caller has it."""
         lead = self.cfg.level_lead_s
-        return lead > 0.0 and self.contact_in(p_W, v_W, target, R_WB, t) <= lead
+        if contact_s is None:
+            contact_s = self.contact_in(p_W, v_W, target, R_WB, t)
+        return lead > 0.0 and contact_s <= lead
 
     def contact_in(self, p_W, v_W, target: TargetState, R_WB=None, t: float | None = None) -> float:
         """[s] predicted time to contact of the lowest foot (the feet turned by ``R_WB``), by
@@ -348,8 +366,8 @@ class LandingController:
         long as the descent speed says (traced in a headwind: levelled at a predicted 0.15 s,
         the contact came 0.41 s later). Without ``t``, or with no contact along the plan within
         3 s (a climb), the descent-speed rule."""
-        feet_z = self.feet_B[:, 2] if R_WB is None else self.feet_B @ np.asarray(R_WB, dtype=float)[2]
-        h = float(p_W[2]) - float(target.p_W[2]) + float(np.min(feet_z))
+        up = None if R_WB is None else np.asarray(R_WB, dtype=float)[2]
+        h = float(p_W[2]) - float(target.p_W[2]) + _lowest_foot_z(self.feet_B, up)
         if self.cfg.contact_prediction == "plan" and t is not None:
             tc = self._plan_contact_in(float(t), h, float(v_W[2]) - float(target.v_W[2]))
             if tc is not None:
