@@ -17,7 +17,8 @@ and ``--cases - 1`` random ones (seeded). Timings are the best of ``--repeat``
 runs for the CasADi solvers, one run for SLSQP (seconds each). An ablation row
 re-runs the warm SQP of case 0 with the bound multipliers *not* zeroed (qrqp's
 ``min_lam = 0``), the slowdown the planner's ``lam_zero_below`` avoids, and a
-second one solves every case with the literal input cost ``|u|^2``.
+second and third solve every case with the input cost from hover (the default before
+2026-12-24) and the literal ``|u|^2``.
 
 Every solver runs single-threaded: the script pins OpenBLAS/OpenMP to one thread
 before numpy loads (measured on the shared 2-core machine: SLSQP's dense
@@ -140,18 +141,22 @@ def main() -> None:
           f"left as they are {slow.solve_time_s * 1e3:.2f} ms ({slow.solve_time_s / warm.solve_time_s:.0f}x slower, "
           f"solver {slow.solver}{', ' + slow.reason if slow.reason else ''})")
 
-    # Ablation: the literal input cost |u|^2 instead of |u - hover|^2 (a different
-    # problem, so only its solve times are comparable, not its cost).
-    lit = Planner(PlannerConfig(input_cost="literal"))
-    lit.plan(rows[0][1])
-    print("ablation, input cost from hover vs literal |u|^2 (Ipopt cold ms / iterations; warm re-plan ms, solver):")
-    for i, req, cold, warm, *_ in rows:
-        lc = best(args.repeat, lambda: lit.plan(req))
-        lw = best(args.repeat, lambda: lit.replan(warm.request, lc))
-        print(f"  case {i}: hover {cold.solve_time_s * 1e3:6.2f} ms / {cold.iterations:2d} it, warm "
-              f"{warm.solve_time_s * 1e3:5.2f} ms {warm.solver}; literal {lc.solve_time_s * 1e3:6.2f} ms / "
-              f"{lc.iterations:2d} it, warm {lw.solve_time_s * 1e3:5.2f} ms {lw.solver}; "
-              f"literal plan's mean a_z {lc.a_z.mean():.2f} vs {cold.a_z.mean():.2f} m/s^2")
+    # Ablation: the other input costs (module doc of control.planner): from hover,
+    # |[a_z - g, theta]|^2 (the default before 2026-12-24), and the literal |u|^2 (different
+    # problems, so only their solve times are comparable, not their costs).
+    for kind in ("hover", "literal"):
+        alt = Planner(PlannerConfig(input_cost=kind))
+        alt.plan(rows[0][1])
+        print(f"ablation, input cost {PlannerConfig().input_cost} (the default) vs {kind} "
+              "(Ipopt cold ms / iterations; warm re-plan ms, solver):")
+        for i, req, cold, warm, *_ in rows:
+            lc = best(args.repeat, lambda: alt.plan(req))
+            lw = best(args.repeat, lambda: alt.replan(warm.request, lc))
+            print(f"  case {i}: default {cold.solve_time_s * 1e3:6.2f} ms / {cold.iterations:2d} it, warm "
+                  f"{warm.solve_time_s * 1e3:5.2f} ms {warm.solver}; {kind} {lc.solve_time_s * 1e3:6.2f} ms / "
+                  f"{lc.iterations:2d} it, warm {lw.solve_time_s * 1e3:5.2f} ms {lw.solver}; "
+                  f"{kind} plan's mean a_z {lc.a_z.mean():.2f} vs {cold.a_z.mean():.2f} m/s^2, "
+                  f"largest tilt {np.degrees(np.abs(lc.theta)).max():.1f} vs {np.degrees(np.abs(cold.theta)).max():.1f} deg")
 
 
 if __name__ == "__main__":

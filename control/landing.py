@@ -25,9 +25,13 @@ and a position PID (:class:`alight.control.pid.PositionController`) corrects the
 error ``p_ref - p`` around the feed-forward ``a_ff`` (the plan's thrust and pitch,
 rotated into W by the platform heading: the thrust vector ``a_ff + g e_z + D v``
 equals the plan's ``a_z [sin theta e_x + cos theta e_z]`` when the model holds).
-Yaw follows the target heading. After the plan's end the reference keeps
-descending at ``final_descent_speed`` relative to the deck until touchdown, so a
-plan that ends just above the deck still lands.
+Yaw follows the target heading. The plan ends 10 cm above the contact height
+(``end_height``) descending at ``final_descent_speed`` (``end_descending``), and after
+its end the reference keeps descending at that speed relative to the deck until
+touchdown: the contact comes at a steady 0.6 m/s, with the vehicle already level. (A plan
+ending at rest below the contact height, the design before 2026-12-24, met the deck inside
+its flare at 0.2-1.0 m/s, the vehicle lagging the flare; in a 5 m/s headwind the fast
+ones tipped over: measured.)
 
 :func:`landing_request` builds the planning problem from the current state.
 """
@@ -62,13 +66,21 @@ class LandingConfig:
     max_tilt_deg: float = param(35.0, gt=0.0, lt=90.0,
                                 doc="[deg] tilt limit while landing: the plan's pitch bound (the M100's 35 deg), "
                                     "so the feed-forward is never cut")
-    end_height: float = param(0.1, ge=-1.0, le=10.0,
-                              doc="[m] planned end height of the body origin above the deck top: 0.1 m, half "
-                                  "the gear's 0.2 m, so the gear touches shortly before the plan ends while "
-                                  "still descending (measured 0.4-0.8 m/s at contact; 0 gave 0.7-1.0 against "
-                                  "the gear's 1 m/s limit; a full flare leaves the tag out of view too long)")
-    final_descent_speed: float = param(0.3, gt=0.0, le=2.0,
-                                       doc="[m/s] descent relative to the deck after the plan ends")
+    end_height: float = param(0.3, ge=-1.0, le=10.0,
+                              doc="[m] planned end height of the body origin above the deck top: 0.3 m, 10 cm "
+                                  "above the gear's 0.2 m, where the plan hands over to the constant final descent "
+                                  "(end_descending; since 2026-12-24). Before: 0.1 m with the plan ending at rest, "
+                                  "so that the gear touched inside the plan's flare while still descending (0.2-1.0 "
+                                  "m/s at contact, the fast ones tipped over; 0 gave 0.7-1.0)")
+    final_descent_speed: float = param(0.6, gt=0.0, le=2.0,
+                                       doc="[m/s] descent relative to the deck after the plan ends (and, with "
+                                           "end_descending, at its end): 0.6 (measured against 0.5 and 0.7 in the "
+                                           "headwind, at 18 m/s, on the circle and stop-and-go: bench/RESULTS.md "
+                                           "2026-12-24; 0.3 before)")
+    end_descending: bool = param(True, doc="the plan ends at end_height descending at final_descent_speed, and the "
+                                           "reference goes on down at that speed to the contact: the contact comes "
+                                           "at a known, steady descent, after the level-off (since 2026-12-24); "
+                                           "False: the plan ends at rest (the old end_height 0.1 m)")
     contact_thrust: str = param("cut", choices=("cut", "idle", "reverse"),
                                 doc="on contact (the autopilot's landing detection): cut the motors, idle them "
                                     "at idle_thrust of hover (keeps some attitude authority while settling), or "
@@ -105,10 +117,11 @@ class LandingConfig:
     level_aim: bool = param(True, doc="with level_compensate: the plan ends behind the tag by what the lead will "
                                       "carry the vehicle ahead (:func:`level_carry`), so the contact is at the "
                                       "tag, not ahead of it")
-    contact_descent_mps: float = param(0.5, gt=0.0, le=3.0,
+    contact_descent_mps: float = param(0.6, gt=0.0, le=3.0,
                                        doc="[m/s] the descent speed at contact :func:`level_carry` assumes for the "
-                                           "lifted foot's time (measured: a median 0.5-0.6 m/s at first contact in "
-                                           "the headwind cell, with either contact prediction)")
+                                           "lifted foot's time: final_descent_speed's 0.6 (measured: a median 0.60 "
+                                           "m/s at first contact in the headwind cell; 0.5 before, with the plan "
+                                           "ending at rest)")
     attitude_tau_s: float = param(0.1, gt=0.0, le=2.0,
                                   doc="[s] the autopilot's attitude time constant the level-off's loss is predicted "
                                       "with (its own airframe's: the M100 plant's tau_attitude)")
@@ -143,7 +156,8 @@ def landing_request(t: float, p_W, v_W, target: TargetState, cfg: LandingConfig 
                     planner_cfg: PlannerConfig = PlannerConfig(), horizon: float | None = None,
                     wind_W=None, feet_B=None, integral_W=None) -> PlanRequest:
     """The planning problem from the quadrotor at ``p_W``, ``v_W`` (3,) [m, m/s] in W
-    at time ``t`` [s] to the deck: end ``[-c, 0, end_height, 0]`` (zero relative velocity;
+    at time ``t`` [s] to the deck: end ``[-c, 0, end_height, -final_descent_speed]`` (no
+    relative horizontal speed; 0 vertical without ``end_descending``;
     ``c`` 0, the tag centre, unless the level-off's lead will carry the vehicle ahead:
     :func:`level_carry`, with the gear's ``feet_B`` (n, 3) [m] and the position PID's
     integral ``integral_W`` (3,) [m/s^2], the disturbance it holds, which the level-off
@@ -157,7 +171,7 @@ def landing_request(t: float, p_W, v_W, target: TargetState, cfg: LandingConfig 
     held = 0.0 if integral_W is None else float(np.asarray(integral_W, dtype=float)[:2] @ target.e_x[:2])
     lead = cfg.level_compensate and cfg.level_aim and cfg.level_lead_s > 0.0
     carry = level_carry(cfg, v_air, feet_B, held) if lead else 0.0
-    end = np.array([-carry, 0.0, cfg.end_height, 0.0])
+    end = np.array([-carry, 0.0, cfg.end_height, -cfg.final_descent_speed if cfg.end_descending else 0.0])
     T = horizon_for(start, end, planner_cfg) if horizon is None else float(horizon)
     return PlanRequest(start=start, end=end, horizon=T, v_platform=v_air, t0=float(t))
 
@@ -172,8 +186,8 @@ def level_carry(cfg: LandingConfig, v_air: float, feet_B=None, held: float = 0.0
     level-off lasts ``T = level_lead_s + lift / contact_descent_mps`` (an assumed descent
     speed at contact; :meth:`LandingController.level_loss` predicts it along the plan); it
     loses ``dv`` (:func:`_level_off_loss`), gained over ``level_ramp_s`` (R) first: carried
-    ``dv R / 2`` during the gain and ``dv T`` less the position lost while it is lost (23 cm
-    in 15 m/s of air, 20 cm at 14 m/s)."""
+    ``dv R / 2`` during the gain and ``dv T`` less the position lost while it is lost (20 cm
+    in 15 m/s of air, 18 cm at 14 m/s, with the 0.6 m/s contact descent; 23 and 20 cm at 0.5)."""
     pc = cfg.position
     a_d = pc.drag_gain_xy(v_air, 0.0) * v_air + float(held)
     lift = 0.0

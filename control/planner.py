@@ -57,13 +57,21 @@ Transcription: direct multiple shooting on N intervals of dt = T / N
 Cost (eqs. 17-19), as time integrals so weights do not depend on N or T::
 
     J = dt * sum_{k=1}^{N-1} w_path d_k^2            d_k: distance of (x_k, z_k) from the
-      + dt * sum_{k=0}^{N-1} w_input |u_k - u_h|^2        straight start-end line
-      + sum_{k=1}^{N-1} w_rate |u_k - u_{k-1}|^2 / dt      u_h = [g, 0]: hover
+      + dt * sum_{k=0}^{N-1} w_input |f(u_k) - f_h|^2     straight start-end line
+      + sum_{k=1}^{N-1} w_rate |u_k - u_{k-1}|^2 / dt
 
-    The input cost is measured from hover, ``|[a_z - g, theta]|^2``, not the
-    literal ``|u|^2`` (``input_cost = "literal"``, kept for comparison): the
-    literal one rewards dropping thrust, pulling a_z towards 0 against the
-    dynamics, and scales far worse (bench/bench_planner.py compares the two).
+    The input cost (``input_cost = "thrust"``, the default since 2026-12-24) is the
+    thrust vector's distance from the one that holds the platform's pace in the air:
+    ``f(u) = a_z [sin theta, cos theta]``, ``f_h = [d0, g]`` (the drag at the air speed,
+    and gravity; hover in still air on a still platform). The paper calls the term "input"
+    and prints no form; this one is the choice of a careful engineer, measured: the
+    alternative ``"hover"``, ``|[a_z - g, theta]|^2`` (the default before), charged a lower
+    thrust but not a tilt, so its plans descended by TILTING (35 deg on the first step of a
+    still-air 10 m/s landing, the thrust's vertical part lost sideways), surged 0.3 m ahead of
+    the start-end line and back, and each re-plan reversed the last (+-0.7 m/s along the
+    track in still air); measured in the loop, bench/RESULTS.md 2026-12-24). The literal
+    ``|u|^2`` (``"literal"``, kept for comparison) rewards dropping thrust, pulling a_z
+    towards 0 against the dynamics, and scales far worse (bench/bench_planner.py).
 
 Solvers
     Built once per N as parametrised ``nlpsol`` (parameters: line point and
@@ -160,10 +168,12 @@ class PlannerConfig:
                                                 "0.5, which makes a 4 m descent take 8 s)")
     w_path: float = param(1.0, ge=0.0, doc="[1/(m^2 s)] weight of the squared distance from the start-end line "
                                           "(chosen here, the paper gives no numbers)")
-    w_input: float = param(0.1, ge=0.0, doc="weight of |[a_z - g, theta]|^2 (chosen here)")
+    w_input: float = param(0.1, ge=0.0, doc="weight of the input cost (input_cost; chosen here)")
     w_rate: float = param(0.1, ge=0.0, doc="weight of |du/dt|^2 (chosen here)")
-    input_cost: str = param("hover", choices=("hover", "literal"),
-                            doc="input cost |[a_z - g, theta]|^2 from hover, or the literal |[a_z, theta]|^2 "
+    input_cost: str = param("thrust", choices=("thrust", "hover", "literal"),
+                            doc="input cost (module doc): the thrust vector's distance from the one holding the "
+                                "platform's pace in the air (since 2026-12-24); |[a_z - g, theta]|^2 from hover "
+                                "(before: its plans descended by tilting); or the literal |[a_z, theta]|^2 "
                                 "(kept for comparison: bench/bench_planner.py)")
     seed_tilt_deg: float = param(3.0, ge=0.0, lt=30.0,
                                  doc="[deg] tilt towards the goal in the cold seed: theta = 0 is a saddle "
@@ -425,15 +435,20 @@ def _hold_inputs(xdot, zdot, v_platform, cx: float, cq: float, cz: float, g: flo
     return xp.hypot(fx, fz), xp.atan2(fx, fz)
 
 
-def _cost(x, z, a_z, theta, line, dt, weights, a_ref: float, xp):
+def _cost(x, z, a_z, theta, line, dt, weights, u_ref, xp):
     """Terms ``(path, input, rate)`` of J (module doc) of the interior nodes' x, z
     (k = 1..N-1) and the inputs a_z, theta (k = 0..N-1); ``line`` = (point, normal)
-    of the start-end line, ``weights`` = (w_path, w_input, w_rate)."""
+    of the start-end line, ``weights`` = (w_path, w_input, w_rate), ``u_ref`` what the
+    input cost is measured from (:func:`_u_ref`)."""
     (lx, lz), (nx_, nz_) = line
     w_path, w_input, w_rate = weights
     d = (x - lx) * nx_ + (z - lz) * nz_
     path = w_path * dt * xp.sumsqr(d)
-    inp = w_input * dt * (xp.sumsqr(a_z - a_ref) + xp.sumsqr(theta))
+    kind, r0, r1 = u_ref
+    if kind == "thrust":   # the thrust vector [m/s^2] (along x, along z) from the trim's
+        inp = w_input * dt * (xp.sumsqr(a_z * xp.sin(theta) - r0) + xp.sumsqr(a_z * xp.cos(theta) - r1))
+    else:                  # the inputs (a_z [m/s^2], theta [rad]) from (r0, 0)
+        inp = w_input * dt * (xp.sumsqr(a_z - r0) + xp.sumsqr(theta))
     rate = w_rate * (xp.sumsqr(a_z[1:] - a_z[:-1]) + xp.sumsqr(theta[1:] - theta[:-1])) / dt
     return path, inp, rate
 
@@ -488,9 +503,14 @@ def _line(start: np.ndarray, end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return p0, normal
 
 
-def _a_ref(cfg: PlannerConfig) -> float:
-    """Thrust the input cost is measured from: g (hover) or 0 (literal)."""
-    return cfg.g if cfg.input_cost == "hover" else 0.0
+def _u_ref(cfg: PlannerConfig, v_platform, xp) -> tuple:
+    """What the input cost is measured from (``input_cost``; module doc): ``("thrust", d0,
+    g)``, the thrust vector that holds the platform's pace in the air (the drag ``d0`` at
+    the air speed ``v_platform``, and gravity); else ``("inputs", a_ref, 0)`` with a_ref g
+    (hover) or 0 (literal)."""
+    if cfg.input_cost == "thrust":
+        return "thrust", _xdrag(v_platform, cfg.drag_x, cfg.drag_x_quad, xp)[1], cfg.g
+    return "inputs", (cfg.g if cfg.input_cost == "hover" else 0.0), 0.0
 
 
 def _weights(req: PlanRequest, cfg: PlannerConfig) -> tuple[float, float, float]:
@@ -502,7 +522,7 @@ def cost_terms(X: np.ndarray, U: np.ndarray, req: PlanRequest, cfg: PlannerConfi
     X, U = np.asarray(X, float), np.asarray(U, float)
     N = U.shape[0]
     path, inp, rate = _cost(X[1:N, 0], X[1:N, 2], U[:, 0], U[:, 1], _line(req.start, req.end), req.horizon / N,
-                            _weights(req, cfg), _a_ref(cfg), _NP)
+                            _weights(req, cfg), _u_ref(cfg, req.v_platform, _NP), _NP)
     return {"path": path, "input": inp, "rate": rate, "total": path + inp + rate}
 
 
@@ -670,7 +690,7 @@ def _nlp(cfg: PlannerConfig, N: int) -> dict:
     U = [w[NX + j::_NS] for j in range(NU)]    # a_z, theta over the intervals k = 0..N-1
     nxt = _flow([c[:-1] for c in X], U, dt, vp, cfg.drag_x, cfg.drag_x_quad, cfg.drag_z, cfg.g, ca)
     defects = ca.horzcat(*[c[1:] - f for c, f in zip(X, nxt)])          # (N, 4)
-    J = sum(_cost(X[0][1:N], X[2][1:N], U[0], U[1], ((lx, lz), (nx_, nz_)), dt, (w1, w2, w3), _a_ref(cfg), ca))
+    J = sum(_cost(X[0][1:N], X[2][1:N], U[0], U[1], ((lx, lz), (nx_, nz_)), dt, (w1, w2, w3), _u_ref(cfg, vp, ca), ca))
     return {"x": w, "p": p, "f": J, "g": ca.reshape(defects.T, -1, 1)}
 
 
@@ -812,7 +832,7 @@ def solve_slsqp(req: PlanRequest, cfg: PlannerConfig = PlannerConfig(), jac: str
     N = cfg.n_steps
     dt = req.horizon / N
     ix, iu = _index(N)
-    terms = (_line(req.start, req.end), dt, _weights(req, cfg), _a_ref(cfg), _NP)
+    terms = (_line(req.start, req.end), dt, _weights(req, cfg), _u_ref(cfg, req.v_platform, _NP), _NP)
 
     def f(w):
         X, U = w[ix], w[iu]

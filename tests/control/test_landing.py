@@ -167,12 +167,17 @@ def test_the_reference_leads_by_what_the_level_off_will_lose(plan_14):
     np.testing.assert_allclose(e_lead - e_plain, expect, atol=1e-12)
 
 
-def test_the_plan_predicts_the_contact_through_its_flare(plan_14):
-    # the plan ends with no vertical speed: its last half metre takes longer than the descent
-    # speed says. From the plan's own reference, the "plan" prediction finds when the gear
-    # (0.2 m under the body) reaches the deck along the plan (then final_descent_speed)
+def test_the_plan_predicts_the_contact_through_its_flare():
+    # a plan ending at rest (end_descending off, the end before 2026-12-24): its last half
+    # metre takes longer than the descent speed says. From the plan's own reference, the
+    # "plan" prediction finds when the gear (0.2 m under the body) reaches the deck along the
+    # plan (then final_descent_speed)
     from alight.control.planner import plan_sample
-    cfg = LandingConfig(contact_prediction="plan")
+    cfg = LandingConfig(contact_prediction="plan", end_descending=False, end_height=0.1, final_descent_speed=0.3)
+    target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
+    plan_14 = Planner(PlannerConfig()).plan(landing_request(0.0, [-1.0, 0.0, 2.5], [14.0, 0.0, 0.0], target, cfg,
+                                                            PlannerConfig()))
+    assert plan_14.success and plan_14.zdot[-1] == pytest.approx(0.0, abs=1e-9)
     ctl = LandingController(plan_14, cfg, gear_height=0.2)
     target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
     ts = np.arange(plan_14.t[0], plan_14.t_end + 2.0, 0.001)
@@ -185,7 +190,7 @@ def test_the_plan_predicts_the_contact_through_its_flare(plan_14):
         p, v = np.array([0.0, 0.0, 0.5 + s.z]), np.array([14.0, 0.0, s.zdot])
         assert ctl.contact_in(p, v, target, t=t) == pytest.approx(before, abs=0.002)   # the nodes' interpolation
         # the descent-speed rule (and a call without the time) predicts it sooner
-        descent = LandingController(plan_14, LandingConfig(contact_prediction="descent"), gear_height=0.2)
+        descent = LandingController(plan_14, dataclasses.replace(cfg, contact_prediction="descent"), gear_height=0.2)
         assert descent.contact_in(p, v, target, t=t) < before - 0.02
         assert ctl.contact_in(p, v, target) == pytest.approx((s.z - 0.2) / max(0.1, -s.zdot), rel=1e-9)
 
@@ -208,8 +213,8 @@ def test_a_vehicle_descending_faster_than_its_plan_is_predicted_to_touch_sooner(
 
 def test_the_plan_ends_behind_the_tag_by_what_the_lead_carries():
     # 15 m/s of air: a_d = (0.13 + 0.0086 * 15) * 15 = 3.885 m/s^2 leans the vehicle 21.6 deg;
-    # levelling lifts the front feet (0.16 m ahead, 0.2 m down) by 4.5 cm, 0.09 s at 0.5 m/s:
-    # T = 0.24 s, the loss dv = a_d (T - 0.1 (1 - e^-2.4)) and the carry dv R/2 + dv T - the
+    # levelling lifts the front feet (0.16 m ahead, 0.2 m down) by 4.5 cm, 0.075 s at the
+    # 0.6 m/s contact descent: T = 0.225 s, the loss dv = a_d (T - 0.1 (1 - e^-2.4)) and the carry dv R/2 + dv T - the
     # position lost during the level-off
     from alight.control.landing import level_carry
     from alight.scenes.contact import TouchdownConfig, feet_B
@@ -218,7 +223,7 @@ def test_the_plan_ends_behind_the_tag_by_what_the_lead_carries():
     a_d = (0.13 + 0.0086 * 15.0) * 15.0
     th = math.atan2(a_d, 9.81)
     lift = 0.16 * math.sin(th) + 0.2 * math.cos(th) - 0.2
-    T = 0.15 + lift / 0.5
+    T = 0.15 + lift / 0.6
     e = -math.expm1(-T / 0.1)
     dv = a_d * (T - 0.1 * e)
     want = dv * 0.25 + dv * T - a_d * (0.5 * T * T - 0.1 * T + 0.01 * e)
@@ -236,11 +241,11 @@ def test_the_plan_ends_behind_the_tag_by_what_the_lead_carries():
     target = TargetState((0.0, 0.0, 0.5), 0.0, 10.0)
     args = (0.0, [-1.0, 0.0, 2.5], [10.0, 0.0, 0.0], target)
     req = landing_request(*args, cfg, PlannerConfig(), wind_W=[-5.0, 0.0, 0.0], feet_B=feet)
-    np.testing.assert_allclose(req.end, [-want, 0.0, cfg.end_height, 0.0], atol=1e-12)
+    np.testing.assert_allclose(req.end, [-want, 0.0, cfg.end_height, -cfg.final_descent_speed], atol=1e-12)
     for off in (dataclasses.replace(cfg, level_compensate=False), dataclasses.replace(cfg, level_aim=False),
                 dataclasses.replace(cfg, level_lead_s=0.0)):             # no level-off: nothing led
         req = landing_request(*args, off, PlannerConfig(), wind_W=[-5.0, 0.0, 0.0], feet_B=feet)
-        np.testing.assert_allclose(req.end, [0.0, 0.0, cfg.end_height, 0.0], atol=1e-12)
+        np.testing.assert_allclose(req.end, [0.0, 0.0, cfg.end_height, -cfg.final_descent_speed], atol=1e-12)
 
 
 def test_a_re_plan_starts_from_the_state_less_the_lead(plan_14):
@@ -259,3 +264,26 @@ def test_a_re_plan_starts_from_the_state_less_the_lead(plan_14):
     assert dv[0] > 0.1
     plain = LandingController(plan_14, dataclasses.replace(cfg, level_compensate=False), gear_height=0.2)
     np.testing.assert_allclose(plain.unled(pk, v)[0], pk, atol=0.0)
+
+
+def test_the_plan_ends_descending_into_the_steady_final_descent(plan_14):
+    # end_descending (the default): the plan ends end_height (0.3 m) above the deck falling at
+    # final_descent_speed (0.6 m/s), and the reference goes on at that speed: velocity and
+    # position continuous across the plan's end, the contact (body at the 0.2 m gear height)
+    # 1/6 s after it; the plan's model reaches that end exactly.
+    from alight.control.landing import landing_reference
+    cfg = LandingConfig()
+    assert cfg.end_descending and cfg.end_height == 0.3 and cfg.final_descent_speed == 0.6
+    assert plan_14.z[-1] == pytest.approx(0.3, abs=1e-6) and plan_14.zdot[-1] == pytest.approx(-0.6, abs=1e-6)
+    assert plan_14.xdot[-1] == pytest.approx(0.0, abs=1e-6)
+    target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
+    before = landing_reference(plan_14, plan_14.t_end - 1e-4, target, cfg)
+    after = landing_reference(plan_14, plan_14.t_end + 1e-4, target, cfg)
+    np.testing.assert_allclose(after.v_W, before.v_W, atol=2e-3)
+    np.testing.assert_allclose(after.p_W, before.p_W, atol=1e-3)
+    assert (before.phase, after.phase) == ("plan", "final")
+    later = landing_reference(plan_14, plan_14.t_end + 1.0 / 6.0, target, cfg)
+    assert later.p_W[2] - 0.5 == pytest.approx(0.2, abs=1e-6) and later.v_W[2] == pytest.approx(-0.6, abs=1e-9)
+    rest = landing_request(0.0, [-1.0, 0.0, 2.5], [14.0, 0.0, 0.0], target, LandingConfig(end_descending=False),
+                           PlannerConfig())
+    assert rest.end[3] == 0.0    # the old end: at rest

@@ -263,3 +263,44 @@ def test_config_and_request_validation():
         PlanRequest(start=[0, 0, 1, 0], end=[0, 0, 0, 0], horizon=0.0)
     with pytest.raises(ValueError, match="start"):
         PlanRequest(start=[0, 0, 1], end=[0, 0, 0, 0], horizon=1.0)
+
+
+def test_the_thrust_input_cost_is_the_thrust_vectors_distance_from_the_trim():
+    # input_cost "thrust" (the default): w_input dt sum |a_z [sin th, cos th] - [d0, g]|^2,
+    # d0 the drag at the air speed (the planner's linearised model at xdot = 0).
+    cfg = PlannerConfig()
+    assert cfg.input_cost == "thrust"
+    rng = np.random.default_rng(3)
+    N, T, vp = cfg.n_steps, 3.0, 12.0
+    req = PlanRequest(start=[-1.0, 0.2, 3.0, -0.5], end=[0.0, 0.0, 0.1, 0.0], horizon=T, v_platform=vp)
+    U = np.column_stack([rng.uniform(7.0, 13.0, N), rng.uniform(-0.3, 0.6, N)])
+    X = rollout(req.start, U, T / N, vp, cfg)
+    d0 = (cfg.drag_x + cfg.drag_x_quad * vp) * vp
+    f = U[:, :1] * np.column_stack([np.sin(U[:, 1]), np.cos(U[:, 1])]) - [d0, cfg.g]
+    assert cost_terms(X, U, req, cfg)["input"] == pytest.approx(cfg.w_input * T / N * float(np.sum(f * f)), rel=1e-12)
+    hover = PlannerConfig(input_cost="hover")   # |[a_z - g, theta]|^2, the default before
+    g = U - [cfg.g, 0.0]
+    assert cost_terms(X, U, req, hover)["input"] == pytest.approx(cfg.w_input * T / N * float(np.sum(g * g)),
+                                                                  rel=1e-12)
+
+
+def test_a_descent_on_a_fast_platform_neither_tilts_to_descend_nor_surges_and_reverses():
+    # A landing plan recorded in the loop (10 m/s platform, still air: 0.34 m to gain along
+    # the track while descending 2.85 m in 2.85 s). With the hover input cost (the default
+    # before 2026-12-24) a lower thrust costs but a tilt does not, so the plan descended by
+    # tilting 35 deg on its first step, made 83 % of its along-track way in the first second
+    # and then went back 3 cm (each re-plan in the loop reversed the last). The thrust-vector
+    # cost plans a steady approach from behind: once its start's backward drift is taken
+    # out, x rises monotonically to the end, the tilt within 12 deg of the trim's.
+    start = [-0.44347728, -0.17726648, 2.95090745, 0.18717977]
+    end = [-0.10664413, 0.0, 0.1, 0.0]
+    req = PlanRequest(start=start, end=end, horizon=2.8509074534570464, v_platform=10.337792216183024)
+    thrust = Planner(PlannerConfig()).plan(req)
+    hover = Planner(PlannerConfig(input_cost="hover")).plan(req)
+    assert thrust.success and hover.success
+    trim = math.atan2((0.13 + 0.0086 * 10.337792216183024) * 10.337792216183024, 9.81)
+    assert np.all(np.diff(thrust.x[6:]) > 0.0), thrust.x
+    assert np.max(np.abs(thrust.theta - trim)) < math.radians(12.0), np.degrees(thrust.theta)
+    assert math.degrees(hover.theta[0]) > 34.0, np.degrees(hover.theta[:3])
+    went_back = float(np.max(np.maximum.accumulate(hover.x) - hover.x))   # the largest step back along x
+    assert went_back > 0.02, hover.x

@@ -858,3 +858,43 @@ def test_the_level_offs_lead_lands_a_fast_platform_at_its_speed():
         med[led] = float(np.median(vx))
     assert abs(med[True]) < 0.15 and med[False] < -0.2, med
     assert med[True] > med[False] + 0.2, med
+
+
+def _headwind(seed: int, old_end: bool = False) -> LandConfig:
+    """The speed preset's headwind cell, geometric (10 m/s deck, 5 m/s headwind + Dryden, the
+    nested pad, the pointing gimbal); ``old_end``: the plan ending at rest 0.1 m up and the
+    planner's hover input cost (the defaults before 2026-12-24)."""
+    from alight.config import replace_path
+
+    cfg = load_scenario("default")
+    for path, value in (("seed", seed), ("max_time_s", 30.0), ("camera_mode", "geometric"),
+                        ("scenario.tag.pad", "tagCustom48h12-2level"), ("gimbal.pointing", "target"),
+                        ("gimbal.pitch_limit_deg", 90.0), ("scenario.platform.motion.speed", 10.0),
+                        ("wind.dryden.enabled", True), ("wind.mean_W", (-5.0, 0.0, 0.0))):
+        cfg = replace_path(cfg, path, value)
+    if old_end:
+        for path, value in (("landing.end_descending", False), ("landing.end_height", 0.1),
+                            ("landing.final_descent_speed", 0.3), ("landing.contact_descent_mps", 0.5),
+                            ("planner.input_cost", "hover")):
+            cfg = replace_path(cfg, path, value)
+    return cfg
+
+
+def test_the_contact_comes_at_the_final_descent_speed_in_a_headwind():
+    # Seeds 18, 21 and 46 tipped over with the old end (the plan at rest 0.1 m up: the gear
+    # met the deck inside the plan's flare at 0.85-1.0 m/s, 5.5-7.5 deg from level), 0 and 1
+    # landed either way. With the plan ending descending at 0.6 m/s 10 cm above the contact
+    # height, and the thrust-vector input cost, every one lands at that descent, level.
+    # Measured (geometric, seeds 0-149): 147/150 landed against 129/150.
+    speeds = {}
+    for old in (False, True):
+        for seed in (0, 1, 18, 21, 46):
+            res = ClosedLoop(_headwind(seed, old)).run()
+            assert res.touchdown is not None, (old, seed, res.status)
+            td = res.touchdown
+            speeds[old, seed] = td.descent_speed
+            if not old:
+                assert td.success, (seed, td.failure_mode, td.reasons)
+                assert 0.45 < td.descent_speed < 0.75 and math.degrees(td.tilt) < 5.0, (seed, td.descent_speed,
+                                                                                        td.tilt)
+    assert max(speeds[True, s] for s in (18, 21, 46)) > 0.8, speeds   # the old end: the hard contacts
