@@ -80,7 +80,8 @@ class LandingConfig:
     end_descending: bool = param(True, doc="the plan ends at end_height descending at final_descent_speed, and the "
                                            "reference goes on down at that speed to the contact: the contact comes "
                                            "at a known, steady descent, after the level-off (since 2026-12-24); "
-                                           "False: the plan ends at rest (the old end_height 0.1 m)")
+                                           "False: the plan ends at rest (the old end: with end_height 0.1, "
+                                           "final_descent_speed 0.3)")
     contact_thrust: str = param("cut", choices=("cut", "idle", "reverse"),
                                 doc="on contact (the autopilot's landing detection): cut the motors, idle them "
                                     "at idle_thrust of hover (keeps some attitude authority while settling), or "
@@ -99,8 +100,8 @@ class LandingConfig:
                                     "the flight tilt)")
     contact_prediction: str = param("plan", choices=("descent", "plan"),
                                     doc="how the level-off predicts the contact "
-                                        "(:meth:`LandingController.contact_in`): along the plan's descent, which "
-                                        "flares at its end (since 2026-12-24), or the lowest foot's height over the descent speed now (before: traced in a "
+                                        "(:meth:`LandingController.contact_in`): along the plan's descent (since "
+                                        "2026-12-24; it flared at its end before end_descending), or the lowest foot's height over the descent speed now (before: traced in a "
                                         "headwind it levelled 0.41 s before the contact instead of 0.15 s and lost "
                                         "the pace of 0.4 s of unopposed drag)")
     level_tilt_deg: float = param(0.0, ge=0.0, lt=90.0,
@@ -117,11 +118,12 @@ class LandingConfig:
     level_aim: bool = param(True, doc="with level_compensate: the plan ends behind the tag by what the lead will "
                                       "carry the vehicle ahead (:func:`level_carry`), so the contact is at the "
                                       "tag, not ahead of it")
-    contact_descent_mps: float = param(0.6, gt=0.0, le=3.0,
+    contact_descent_mps: float = param(0.5, gt=0.0, le=3.0,
                                        doc="[m/s] the descent speed at contact :func:`level_carry` assumes for the "
-                                           "lifted foot's time: final_descent_speed's 0.6 (measured: a median 0.60 "
-                                           "m/s at first contact in the headwind cell; 0.5 before, with the plan "
-                                           "ending at rest)")
+                                           "lifted foot's time when the plan ends at rest (end_descending off; "
+                                           "measured: a median 0.5-0.6 m/s at first contact in the headwind cell); "
+                                           "with end_descending the contact comes at final_descent_speed, which is "
+                                           "used (a median 0.60 m/s measured)")
     attitude_tau_s: float = param(0.1, gt=0.0, le=2.0,
                                   doc="[s] the autopilot's attitude time constant the level-off's loss is predicted "
                                       "with (its own airframe's: the M100 plant's tau_attitude)")
@@ -183,8 +185,9 @@ def level_carry(cfg: LandingConfig, v_air: float, feet_B=None, held: float = 0.0
     drag_gain(v_air) v_air + held`` (the PID's integral along the track [m/s^2]), leans the
     vehicle ``atan(a_d / g)`` (pitch only; a crosswind's roll left out), so that
     levelling lifts its lowest foot (of ``feet_B`` (n, 3) [m] in B; none: no lift) and the
-    level-off lasts ``T = level_lead_s + lift / contact_descent_mps`` (an assumed descent
-    speed at contact; :meth:`LandingController.level_loss` predicts it along the plan); it
+    level-off lasts ``T = level_lead_s + lift / v_c`` (the descent speed at contact:
+    ``final_descent_speed`` with ``end_descending``, else the assumed ``contact_descent_mps``;
+    :meth:`LandingController.level_loss` predicts it along the plan); it
     loses ``dv`` (:func:`_level_off_loss`), gained over ``level_ramp_s`` (R) first: carried
     ``dv R / 2`` during the gain and ``dv T`` less the position lost while it is lost (20 cm
     in 15 m/s of air, 18 cm at 14 m/s, with the 0.6 m/s contact descent; 23 and 20 cm at 0.5)."""
@@ -195,7 +198,8 @@ def level_carry(cfg: LandingConfig, v_air: float, feet_B=None, held: float = 0.0
         feet = np.asarray(feet_B, dtype=float).reshape(-1, 3)
         th = math.atan2(a_d, pc.g)   # nose down into the drag: the front feet go lower
         lift = _lowest_foot_z(feet) - _lowest_foot_z(feet, (-math.sin(th), 0.0, math.cos(th)))
-    T = cfg.level_lead_s + max(0.0, lift) / cfg.contact_descent_mps
+    v_c = cfg.final_descent_speed if cfg.end_descending else cfg.contact_descent_mps
+    T = cfg.level_lead_s + max(0.0, lift) / v_c
     dv_per, dx_per = _level_off_loss(T, cfg.attitude_tau_s)
     dv = a_d * dv_per
     return dv * 0.5 * cfg.level_ramp_s + dv * T - a_d * dx_per
@@ -300,7 +304,8 @@ class LandingController:
         against the drag: the drag model on the air speed ``v - wind`` plus the PID's
         integral, ``a_d`` (2,) [m/s^2]. The level-off lasts ``T``: ``level_lead_s`` plus the
         time the lowest foot takes to descend by what levelling lifts it (a vehicle leaning
-        20 deg brings its front feet 3.6-4.3 cm lower than level: ~0.08 s more at 0.5 m/s;
+        20 deg brings its front feet 3.6-4.3 cm lower than level: ~0.08 s more at 0.5 m/s,
+        0.07 s at the default 0.6;
         the two contacts predicted by :meth:`contact_in`, at the time ``t`` [s]);
         with the attitude following the level command at ``attitude_tau_s`` (tau) the vehicle
         loses ``a_d (T - tau (1 - e^(-T/tau)))`` (:func:`_level_off_loss`; 0.56 m/s in 16 m/s of air at T 0.22 s, 0.66
@@ -375,11 +380,11 @@ class LandingController:
         reaches the deck descending as the plan's reference does from now on (its node
         heights, then ``final_descent_speed``) plus the vehicle's vertical speed error from
         the reference's now, held (the PID takes it out more slowly than the last 0.2 s; a
-        vehicle descending faster than its plan must not level late). The plan's end flares
-        the descent (its end state has no vertical speed), so the last 0.4 m take twice as
-        long as the descent speed says (traced in a headwind: levelled at a predicted 0.15 s,
-        the contact came 0.41 s later). Without ``t``, or with no contact along the plan within
-        3 s (a climb), the descent-speed rule."""
+        vehicle descending faster than its plan must not level late). A plan ending at rest
+        (``end_descending`` off) flares the descent, so its last 0.4 m took twice as long as
+        the descent speed says (traced in a headwind: levelled at a predicted 0.15 s, the
+        contact came 0.41 s later); one ending descending does not. Without ``t``, or with no
+        contact along the plan within 3 s (a climb), the descent-speed rule."""
         up = None if R_WB is None else np.asarray(R_WB, dtype=float)[2]
         h = float(p_W[2]) - float(target.p_W[2]) + _lowest_foot_z(self.feet_B, up)
         if self.cfg.contact_prediction == "plan" and t is not None:

@@ -76,7 +76,8 @@ Cost (eqs. 17-19), as time integrals so weights do not depend on N or T::
 Solvers
     Built once per N as parametrised ``nlpsol`` (parameters: line point and
     normal, dt, the three weights, v_platform). The problem has several local
-    optima (the best plans tilt hard on the first step; mirror images exist) and,
+    optima (mirror images exist; with the hover input cost, before 2026-12-24, the best
+    plans tilted hard on the first step) and,
     without drag, ``theta = 0`` is a saddle point that SLSQP and a cold SQP stop
     on, so a cold solve starts Ipopt from a straight-line seed with a small tilt
     towards the goal (:func:`seed_guess`). A re-plan warm-starts ``sqpmethod``
@@ -168,7 +169,10 @@ class PlannerConfig:
                                                 "0.5, which makes a 4 m descent take 8 s)")
     w_path: float = param(1.0, ge=0.0, doc="[1/(m^2 s)] weight of the squared distance from the start-end line "
                                           "(chosen here, the paper gives no numbers)")
-    w_input: float = param(0.1, ge=0.0, doc="weight of the input cost (input_cost; chosen here)")
+    w_input: float = param(0.1, ge=0.0, doc="weight of the input cost (input_cost; chosen here; kept at the hover "
+                                            "cost's 0.1 when the thrust cost came: a tilt now costs ~a_z^2 theta^2, "
+                                            "~100x the hover cost's theta^2, on purpose: a tilt moves the thrust "
+                                            "as much as a thrust change does)")
     w_rate: float = param(0.1, ge=0.0, doc="weight of |du/dt|^2 (chosen here)")
     input_cost: str = param("thrust", choices=("thrust", "hover", "literal"),
                             doc="input cost (module doc): the thrust vector's distance from the one holding the "
@@ -614,8 +618,9 @@ def check_plan(X: np.ndarray, U: np.ndarray, req: PlanRequest, cfg: PlannerConfi
 def plan_sample(plan: Plan, t: float) -> PlanSample:
     """The plan at absolute time ``t`` [s], evaluated with the exact flow inside the
     interval (so it is the continuous trajectory the plan's inputs produce). Before
-    ``t[0]`` the start; after the end the end state with hover-and-drag inputs
-    that hold it (zero relative velocity)."""
+    ``t[0]`` the start; after the end the end state, held, with the hover-and-drag inputs
+    that hold its velocity (an end that descends: the caller goes on down from it, as
+    :func:`alight.control.landing.landing_reference` does)."""
     N = plan.n_steps
     dt = plan.dt
     model = (plan.v_platform, plan.drag_x, plan.drag_x_quad, plan.drag_z, plan.g)

@@ -176,10 +176,9 @@ def test_the_plan_predicts_the_contact_through_its_flare():
     cfg = LandingConfig(contact_prediction="plan", end_descending=False, end_height=0.1, final_descent_speed=0.3)
     target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
     plan_14 = Planner(PlannerConfig()).plan(landing_request(0.0, [-1.0, 0.0, 2.5], [14.0, 0.0, 0.0], target, cfg,
-                                                            PlannerConfig()))
+                                                            PlannerConfig()))   # (not the fixture: at rest)
     assert plan_14.success and plan_14.zdot[-1] == pytest.approx(0.0, abs=1e-9)
     ctl = LandingController(plan_14, cfg, gear_height=0.2)
-    target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
     ts = np.arange(plan_14.t[0], plan_14.t_end + 2.0, 0.001)
     z = np.array([plan_sample(plan_14, t).z if t < plan_14.t_end
                   else plan_14.z[-1] - cfg.final_descent_speed * (t - plan_14.t_end) for t in ts])
@@ -284,6 +283,9 @@ def test_the_plan_ends_descending_into_the_steady_final_descent(plan_14):
     assert (before.phase, after.phase) == ("plan", "final")
     later = landing_reference(plan_14, plan_14.t_end + 1.0 / 6.0, target, cfg)
     assert later.p_W[2] - 0.5 == pytest.approx(0.2, abs=1e-6) and later.v_W[2] == pytest.approx(-0.6, abs=1e-9)
+    # a level vehicle on the reference at the plan's end is predicted to touch 1/6 s later
+    ctl = LandingController(plan_14, cfg, gear_height=0.2)
+    assert ctl.contact_in(before.p_W, before.v_W, target, np.eye(3), t=plan_14.t_end) == pytest.approx(1 / 6, abs=0.002)
     rest = landing_request(0.0, [-1.0, 0.0, 2.5], [14.0, 0.0, 0.0], target, LandingConfig(end_descending=False),
                            PlannerConfig())
     assert rest.end[3] == 0.0    # the old end: at rest

@@ -298,8 +298,10 @@ def test_a_descent_on_a_fast_platform_neither_tilts_to_descend_nor_surges_and_re
     thrust = Planner(PlannerConfig()).plan(req)
     hover = Planner(PlannerConfig(input_cost="hover")).plan(req)
     assert thrust.success and hover.success
-    trim = math.atan2((0.13 + 0.0086 * 10.337792216183024) * 10.337792216183024, 9.81)
-    assert np.all(np.diff(thrust.x[6:]) > 0.0), thrust.x
+    cfg = PlannerConfig()
+    trim = math.atan2((cfg.drag_x + cfg.drag_x_quad * req.v_platform) * req.v_platform, cfg.g)
+    # the start drifts back at 0.18 m/s: the first 6 nodes (0.34 s) take it out
+    assert np.all(np.diff(thrust.x[:5]) < 0.0) and np.all(np.diff(thrust.x[6:]) > 0.0), thrust.x
     assert np.max(np.abs(thrust.theta - trim)) < math.radians(12.0), np.degrees(thrust.theta)
     assert math.degrees(hover.theta[0]) > 34.0, np.degrees(hover.theta[:3])
     went_back = float(np.max(np.maximum.accumulate(hover.x) - hover.x))   # the largest step back along x
