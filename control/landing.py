@@ -25,13 +25,14 @@ and a position PID (:class:`alight.control.pid.PositionController`) corrects the
 error ``p_ref - p`` around the feed-forward ``a_ff`` (the plan's thrust and pitch,
 rotated into W by the platform heading: the thrust vector ``a_ff + g e_z + D v``
 equals the plan's ``a_z [sin theta e_x + cos theta e_z]`` when the model holds).
-Yaw follows the target heading. The plan ends 10 cm above the contact height
-(``end_height``) descending at ``final_descent_speed`` (``end_descending``), and after
-its end the reference keeps descending at that speed relative to the deck until
-touchdown: the contact comes at a steady 0.6 m/s, with the vehicle already level. (A plan
-ending at rest below the contact height, the design before 2026-12-24, met the deck inside
-its flare at 0.2-1.0 m/s, the vehicle lagging the flare; in a 5 m/s headwind the fast
-ones tipped over: measured.)
+Yaw follows the target heading. After the plan's end the reference keeps descending at
+``final_descent_speed`` relative to the deck until touchdown, so a plan that ends just
+above the deck still lands. By default the plan ends at rest 0.1 m up, below the gear's
+0.2 m, so the gear meets the deck inside the plan's flare (0.2-1.0 m/s measured; in a
+5 m/s headwind the fast contacts, the vehicle lagging the flare, tipped over); with
+``end_descending`` it ends 10 cm above the contact height descending at
+``final_descent_speed`` and the contact comes at that steady speed, the vehicle level (the
+`speed` preset's, on the nested pad, whose small tag stays readable down to the deck).
 
 :func:`landing_request` builds the planning problem from the current state.
 """
@@ -66,22 +67,24 @@ class LandingConfig:
     max_tilt_deg: float = param(35.0, gt=0.0, lt=90.0,
                                 doc="[deg] tilt limit while landing: the plan's pitch bound (the M100's 35 deg), "
                                     "so the feed-forward is never cut")
-    end_height: float = param(0.3, ge=-1.0, le=10.0,
-                              doc="[m] planned end height of the body origin above the deck top: 0.3 m, 10 cm "
-                                  "above the gear's 0.2 m, where the plan hands over to the constant final descent "
-                                  "(end_descending; since 2026-12-24). Before: 0.1 m with the plan ending at rest, "
-                                  "so that the gear touched inside the plan's flare while still descending (0.2-1.0 "
-                                  "m/s at contact, the fast ones tipped over; 0 gave 0.7-1.0)")
-    final_descent_speed: float = param(0.6, gt=0.0, le=2.0,
-                                       doc="[m/s] descent relative to the deck after the plan ends (and, with "
-                                           "end_descending, at its end): 0.6 (measured against 0.5 and 0.7 in the "
-                                           "headwind, at 18 m/s, on the circle and stop-and-go: bench/RESULTS.md "
-                                           "2026-12-24; 0.3 before)")
-    end_descending: bool = param(True, doc="the plan ends at end_height descending at final_descent_speed, and the "
-                                           "reference goes on down at that speed to the contact: the contact comes "
-                                           "at a known, steady descent, after the level-off (since 2026-12-24); "
-                                           "False: the plan ends at rest (the old end: with end_height 0.1, "
-                                           "final_descent_speed 0.3)")
+    end_height: float = param(0.1, ge=-1.0, le=10.0,
+                              doc="[m] planned end height of the body origin above the deck top: 0.1 m, half "
+                                  "the gear's 0.2 m, so that, the plan ending at rest, the gear touches shortly "
+                                  "before the plan ends while still descending (measured 0.2-1.0 m/s at contact; 0 "
+                                  "gave 0.7-1.0 against the gear's 1 m/s limit). With end_descending: 0.3 m, 10 cm "
+                                  "above the gear, where the plan hands over to the constant final descent")
+    final_descent_speed: float = param(0.3, gt=0.0, le=2.0,
+                                       doc="[m/s] descent relative to the deck after the plan ends (with "
+                                           "end_descending also at its end: 0.6 there, measured against 0.5 and 0.7 "
+                                           "in the headwind, at 18 m/s, on the circle and stop-and-go: bench/RESULTS.md "
+                                           "2026-12-24)")
+    end_descending: bool = param(False, doc="the plan ends at end_height descending at final_descent_speed, and the "
+                                            "reference goes on down at that speed to the contact: the contact comes "
+                                            "at a known, steady descent, the level-off complete (with end_height 0.3, "
+                                            "final_descent_speed 0.6: the `speed` preset's, on the nested pad). Off "
+                                            "by default: the final 0.6 m are slower, and with the single 0.5 m tag, "
+                                            "which overfills the view there, the fast scenario slid off 2 of 8 "
+                                            "(measured, bench/RESULTS.md 2026-12-24); False: the plan ends at rest")
     contact_thrust: str = param("cut", choices=("cut", "idle", "reverse"),
                                 doc="on contact (the autopilot's landing detection): cut the motors, idle them "
                                     "at idle_thrust of hover (keeps some attitude authority while settling), or "

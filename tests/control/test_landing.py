@@ -212,8 +212,9 @@ def test_a_vehicle_descending_faster_than_its_plan_is_predicted_to_touch_sooner(
 
 def test_the_plan_ends_behind_the_tag_by_what_the_lead_carries():
     # 15 m/s of air: a_d = (0.13 + 0.0086 * 15) * 15 = 3.885 m/s^2 leans the vehicle 21.6 deg;
-    # levelling lifts the front feet (0.16 m ahead, 0.2 m down) by 4.5 cm, 0.075 s at the
-    # 0.6 m/s contact descent: T = 0.225 s, the loss dv = a_d (T - 0.1 (1 - e^-2.4)) and the carry dv R/2 + dv T - the
+    # levelling lifts the front feet (0.16 m ahead, 0.2 m down) by 4.5 cm, 0.09 s at the
+    # assumed 0.5 m/s contact descent (contact_descent_mps; the plan ending at rest):
+    # T = 0.24 s, the loss dv = a_d (T - 0.1 (1 - e^-2.4)) and the carry dv R/2 + dv T - the
     # position lost during the level-off
     from alight.control.landing import level_carry
     from alight.scenes.contact import TouchdownConfig, feet_B
@@ -222,7 +223,7 @@ def test_the_plan_ends_behind_the_tag_by_what_the_lead_carries():
     a_d = (0.13 + 0.0086 * 15.0) * 15.0
     th = math.atan2(a_d, 9.81)
     lift = 0.16 * math.sin(th) + 0.2 * math.cos(th) - 0.2
-    T = 0.15 + lift / 0.6
+    T = 0.15 + lift / 0.5
     e = -math.expm1(-T / 0.1)
     dv = a_d * (T - 0.1 * e)
     want = dv * 0.25 + dv * T - a_d * (0.5 * T * T - 0.1 * T + 0.01 * e)
@@ -240,11 +241,20 @@ def test_the_plan_ends_behind_the_tag_by_what_the_lead_carries():
     target = TargetState((0.0, 0.0, 0.5), 0.0, 10.0)
     args = (0.0, [-1.0, 0.0, 2.5], [10.0, 0.0, 0.0], target)
     req = landing_request(*args, cfg, PlannerConfig(), wind_W=[-5.0, 0.0, 0.0], feet_B=feet)
-    np.testing.assert_allclose(req.end, [-want, 0.0, cfg.end_height, -cfg.final_descent_speed], atol=1e-12)
+    np.testing.assert_allclose(req.end, [-want, 0.0, cfg.end_height, 0.0], atol=1e-12)
     for off in (dataclasses.replace(cfg, level_compensate=False), dataclasses.replace(cfg, level_aim=False),
                 dataclasses.replace(cfg, level_lead_s=0.0)):             # no level-off: nothing led
         req = landing_request(*args, off, PlannerConfig(), wind_W=[-5.0, 0.0, 0.0], feet_B=feet)
-        np.testing.assert_allclose(req.end, [0.0, 0.0, cfg.end_height, -cfg.final_descent_speed], atol=1e-12)
+        np.testing.assert_allclose(req.end, [0.0, 0.0, cfg.end_height, 0.0], atol=1e-12)
+    # ending descending (the speed preset's), the contact's descent is the final one: 0.6 m/s
+    desc = dataclasses.replace(cfg, end_descending=True, end_height=0.3, final_descent_speed=0.6)
+    T6 = 0.15 + lift / 0.6
+    e6 = -math.expm1(-T6 / 0.1)
+    dv6 = a_d * (T6 - 0.1 * e6)
+    want6 = dv6 * 0.25 + dv6 * T6 - a_d * (0.5 * T6 * T6 - 0.1 * T6 + 0.01 * e6)
+    assert level_carry(desc, 15.0, feet) == pytest.approx(want6, rel=1e-9) and want6 < want
+    req = landing_request(*args, desc, PlannerConfig(), wind_W=[-5.0, 0.0, 0.0], feet_B=feet)
+    np.testing.assert_allclose(req.end, [-want6, 0.0, 0.3, -0.6], atol=1e-12)
 
 
 def test_a_re_plan_starts_from_the_state_less_the_lead(plan_14):
@@ -265,17 +275,19 @@ def test_a_re_plan_starts_from_the_state_less_the_lead(plan_14):
     np.testing.assert_allclose(plain.unled(pk, v)[0], pk, atol=0.0)
 
 
-def test_the_plan_ends_descending_into_the_steady_final_descent(plan_14):
-    # end_descending (the default): the plan ends end_height (0.3 m) above the deck falling at
-    # final_descent_speed (0.6 m/s), and the reference goes on at that speed: velocity and
-    # position continuous across the plan's end, the contact (body at the 0.2 m gear height)
-    # 1/6 s after it; the plan's model reaches that end exactly.
+def test_the_plan_ends_descending_into_the_steady_final_descent():
+    # end_descending (the speed preset's): the plan ends end_height (0.3 m) above the deck
+    # falling at final_descent_speed (0.6 m/s), and the reference goes on at that speed:
+    # velocity and position continuous across the plan's end, the contact (body at the 0.2 m
+    # gear height) 1/6 s after it; the plan's model reaches that end exactly.
     from alight.control.landing import landing_reference
-    cfg = LandingConfig()
-    assert cfg.end_descending and cfg.end_height == 0.3 and cfg.final_descent_speed == 0.6
+    cfg = LandingConfig(end_descending=True, end_height=0.3, final_descent_speed=0.6)
+    target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
+    plan_14 = Planner(PlannerConfig()).plan(landing_request(0.0, [-1.0, 0.0, 2.5], [14.0, 0.0, 0.0], target, cfg,
+                                                            PlannerConfig()))
+    assert plan_14.success
     assert plan_14.z[-1] == pytest.approx(0.3, abs=1e-6) and plan_14.zdot[-1] == pytest.approx(-0.6, abs=1e-6)
     assert plan_14.xdot[-1] == pytest.approx(0.0, abs=1e-6)
-    target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
     before = landing_reference(plan_14, plan_14.t_end - 1e-4, target, cfg)
     after = landing_reference(plan_14, plan_14.t_end + 1e-4, target, cfg)
     np.testing.assert_allclose(after.v_W, before.v_W, atol=2e-3)
@@ -286,6 +298,5 @@ def test_the_plan_ends_descending_into_the_steady_final_descent(plan_14):
     # a level vehicle on the reference at the plan's end is predicted to touch 1/6 s later
     ctl = LandingController(plan_14, cfg, gear_height=0.2)
     assert ctl.contact_in(before.p_W, before.v_W, target, np.eye(3), t=plan_14.t_end) == pytest.approx(1 / 6, abs=0.002)
-    rest = landing_request(0.0, [-1.0, 0.0, 2.5], [14.0, 0.0, 0.0], target, LandingConfig(end_descending=False),
-                           PlannerConfig())
-    assert rest.end[3] == 0.0    # the old end: at rest
+    rest = landing_request(0.0, [-1.0, 0.0, 2.5], [14.0, 0.0, 0.0], target, LandingConfig(), PlannerConfig())
+    assert rest.end[3] == 0.0 and rest.end[2] == 0.1    # the default end: at rest 0.1 m up

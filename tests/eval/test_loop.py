@@ -288,10 +288,7 @@ def test_a_circle_platform_landing_in_the_geometric_loop_lands():
     res = ClosedLoop(cfg).run()
     td = res.touchdown
     assert res.status == "touchdown" and td.success and td.failure_mode is None
-    # within 0.25 m (on the 1.2 x 1.0 m deck): 0.222 m since the plan ends descending
-    # (2026-12-24; 0.081 m before; seeds 0-5 now 0.01-0.22 m, before 0.05-0.10 m: the
-    # level-off's lead carries it further ahead on the circle, measured and reported)
-    assert float(np.linalg.norm(td.offset_P)) < 0.25 and td.settle_time_s is not None
+    assert float(np.linalg.norm(td.offset_P)) < 0.2 and td.settle_time_s is not None
     # the platform turned through a good part of the circle meanwhile
     heading = np.unwrap([r.target_theta for r in res.rows])
     assert heading[-1] - heading[0] == pytest.approx(10.0 / 30.0 * res.t_end, rel=0.01)
@@ -594,12 +591,15 @@ def test_the_nested_pad_keeps_the_target_in_view_through_stop_and_go_braking():
     # the same: the single tag lost in track and never landed.) The overshoot is the
     # constant-acceleration filter's lag (kinematic_order 2, flown here); with the default
     # constant-jerk filter the single tag lands seeds 0-9 of this flight (measured: 10/10,
-    # one go-around at seed 2), so the nested pad's margin is shown on the lagging filter.
+    # one go-around at seed 2), so the nested pad's margin is shown on the lagging filter, and
+    # with the planner's hover input cost (the default before 2026-12-24), whose along-track
+    # surges added to the overshoot: with the thrust-vector cost the single tag stays in view
+    # and lands this seed on its first attempt (measured).
     from alight.config import replace_path
 
     cfg = dataclasses.replace(load_scenario("default"), camera_mode="geometric", seed=3, max_time_s=20.0)
     for key, value in (("scenario.platform.motion.profile", "stop-and-go"), ("scenario.platform.motion.speed", 10.0),
-                       ("acceleration.kinematic_order", 2)):
+                       ("acceleration.kinematic_order", 2), ("planner.input_cost", "hover")):
         cfg = replace_path(cfg, key, value)
     single = ClosedLoop(cfg).run()
     nested = ClosedLoop(replace_path(cfg, "scenario.tag.pad", "tagCustom48h12-2level")).run()
@@ -700,8 +700,8 @@ def test_the_kinematic_acceleration_follows_stop_and_go_braking_closer_than_the_
     # The window slope of the EKF's speed lags it (RMS 0.54-0.68 m/s^2 over seeds 0-3);
     # the kinematic filter on the tag positions lags less: the constant-jerk one, the
     # default, 0.40-0.53 of the window's RMS (0.26-0.29 m/s^2; the constant-acceleration
-    # one measured 0.76-0.84 of it); the default lands seed 0 (the window's flight reaches
-    # the deck too fast sideways, 1.18 m/s, since the plan ends descending: 2026-12-24).
+    # one measured 0.76-0.84 of it); the default lands seed 0 (the window's flight slides off
+    # the deck's edge since the planner's thrust-vector input cost, 2026-12-24: measured).
     from alight.config import replace_path
     from alight.scenes import motion as _motion
 
@@ -729,10 +729,10 @@ def test_a_cooperative_platforms_reports_give_the_controllers_its_braking():
     # platform's own acceleration reports (10 Hz, 0.1 s latency, 0.1 m/s^2 noise, 5% loss, no
     # bias) the acceleration the controllers get at t is within 0.4 m/s^2 RMS of the
     # platform's true one at t (measured 0.30: the report's 0.1 s latency is 0.3 m/s^2 of
-    # lag at the profile's 3.1 m/s^3 jerk), as close as the camera-only kinematic filter's
-    # (the default constant-jerk one: measured 0.32 before the plan ended descending, 0.29
-    # since, against the reports' 0.30; within 0.02 m/s^2; the weighted constant-
-    # acceleration one, the default before: 0.68); the flight lands, and metrics.json labels the cooperative link.
+    # lag at the profile's 3.1 m/s^3 jerk), no worse than the camera-only kinematic
+    # filter's (the default constant-jerk one: measured 0.32, 0.33 since the planner's
+    # thrust-vector input cost; the weighted constant-acceleration one, the default before:
+    # 0.68); the flight lands, and metrics.json labels the cooperative link.
     from alight.config import replace_path
     from alight.eval.land import landing_metrics
     from alight.scenes import motion as _motion
@@ -753,7 +753,7 @@ def test_a_cooperative_platforms_reports_give_the_controllers_its_braking():
         assert res.status == "touchdown" and res.touchdown.success, (enabled, res.status)
         assert len(err) > 100
         rms[enabled] = float(np.sqrt(np.mean(np.square(err))))
-    assert rms[True] < 0.4 and rms[True] <= rms[False] + 0.02, rms
+    assert rms[True] < 0.4 and rms[True] <= rms[False], rms
     m_on = landing_metrics(replace_path(base, "platform_link.enabled", True), results[True], "geometric")
     m_off = landing_metrics(base, results[False], "geometric")
     assert m_on["platform_link"].startswith("cooperative") and m_on["platform_reports_sent"] >= 80
@@ -840,14 +840,15 @@ def test_trajectory_logs_the_platform_acceleration_and_the_model_probability():
 
 
 def test_the_level_offs_lead_lands_a_fast_platform_at_its_speed():
-    # 14 m/s (the fast-geometric scenario, seeds 0-5), with the plan ending at rest (the end
-    # before 2026-12-24, whose flare the old prediction missed): levelling before contact
+    # 14 m/s (the fast-geometric scenario, seeds 0-5), the plan ending at rest (the default
+    # end, whose flare the old prediction missed) and the hover input cost (the default before
+    # 2026-12-24), to compare with what was measured then: levelling before contact
     # drops the thrust that held the drag; predicted along the plan's flared descent and
     # gained before it (contact_prediction "plan", level_compensate), the vehicle meets the
     # deck at its speed; predicted from the descent speed and not led it levelled early and
     # arrived behind the deck's pace. Measured: the median along-track speed relative to the
-    # deck at contact -0.05 against -0.32 m/s, every flight landed either way. With all of
-    # today's defaults (the plan ending descending, the thrust-vector input cost) it is -0.03.
+    # deck at contact -0.05 against -0.32 m/s, every flight landed either way. With today's
+    # defaults (the planner's thrust-vector input cost since 2026-12-24) too.
     from alight.config import replace_path
 
     flared = (("landing.end_descending", False), ("landing.end_height", 0.1), ("landing.final_descent_speed", 0.3),
@@ -873,8 +874,9 @@ def test_the_level_offs_lead_lands_a_fast_platform_at_its_speed():
 
 def _headwind(seed: int, old_end: bool = False) -> LandConfig:
     """The speed preset's headwind cell, geometric (10 m/s deck, 5 m/s headwind + Dryden, the
-    nested pad, the pointing gimbal); ``old_end``: the plan ending at rest 0.1 m up and the
-    planner's hover input cost (the defaults before 2026-12-24)."""
+    nested pad, the pointing gimbal, the plan ending descending); ``old_end``: the plan ending
+    at rest 0.1 m up (the default end) and the planner's hover input cost (the default
+    before 2026-12-24)."""
     from alight.config import replace_path
 
     cfg = load_scenario("default")
@@ -883,20 +885,20 @@ def _headwind(seed: int, old_end: bool = False) -> LandConfig:
                         ("gimbal.pitch_limit_deg", 90.0), ("scenario.platform.motion.speed", 10.0),
                         ("wind.dryden.enabled", True), ("wind.mean_W", (-5.0, 0.0, 0.0))):
         cfg = replace_path(cfg, path, value)
-    if old_end:
-        for path, value in (("landing.end_descending", False), ("landing.end_height", 0.1),
-                            ("landing.final_descent_speed", 0.3), ("landing.contact_descent_mps", 0.5),
-                            ("planner.input_cost", "hover")):
-            cfg = replace_path(cfg, path, value)
+    ends = ((("planner.input_cost", "hover"),) if old_end else
+            (("landing.end_descending", True), ("landing.end_height", 0.3), ("landing.final_descent_speed", 0.6)))
+    for path, value in ends:
+        cfg = replace_path(cfg, path, value)
     return cfg
 
 
 def test_the_contact_comes_at_the_final_descent_speed_in_a_headwind():
-    # Seeds 18, 21 and 46 tipped over with the old end (the plan at rest 0.1 m up: the gear
-    # met the deck inside the plan's flare at 0.85-1.0 m/s, 5.5-7.5 deg from level), 0 and 1
-    # landed either way. With the plan ending descending at 0.6 m/s 10 cm above the contact
-    # height, and the thrust-vector input cost, every one lands at that descent, level.
-    # Measured (geometric, seeds 0-149): 147/150 landed against 129/150.
+    # Seeds 18, 21 and 46 tipped over with the default end (the plan at rest 0.1 m up: the
+    # gear met the deck inside the plan's flare at 0.85-1.0 m/s, 5.5-7.5 deg from level) and
+    # the hover input cost, 0 and 1 landed either way. With the plan ending descending at
+    # 0.6 m/s 10 cm above the contact height (the speed preset's) and the thrust-vector input
+    # cost, every one lands at that descent, level. Measured (geometric, seeds 0-149): 147/150
+    # landed against 129/150.
     speeds = {}
     for old in (False, True):
         for seed in (0, 1, 18, 21, 46):
