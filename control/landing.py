@@ -30,9 +30,10 @@ Yaw follows the target heading. After the plan's end the reference keeps descend
 above the deck still lands. By default the plan ends at rest 0.1 m up, below the gear's
 0.2 m, so the gear meets the deck inside the plan's flare (0.2-1.0 m/s measured; in a
 5 m/s headwind the fast contacts, the vehicle lagging the flare, tipped over); with
-``end_descending`` it ends 10 cm above the contact height descending at
-``final_descent_speed`` and the contact comes at that steady speed, the vehicle level (the
-`speed` preset's, on the nested pad, whose small tag stays readable down to the deck).
+``end_descending`` it ends descending at ``final_descent_speed`` (the `speed` preset's:
+0.3 m up, 10 cm above the contact height, at 0.6 m/s, on the nested pad, whose small tag
+stays readable down to the deck) and the contact comes at that steady speed, the vehicle
+level.
 
 :func:`landing_request` builds the planning problem from the current state.
 """
@@ -71,11 +72,13 @@ class LandingConfig:
                               doc="[m] planned end height of the body origin above the deck top: 0.1 m, half "
                                   "the gear's 0.2 m, so that, the plan ending at rest, the gear touches shortly "
                                   "before the plan ends while still descending (measured 0.2-1.0 m/s at contact; 0 "
-                                  "gave 0.7-1.0 against the gear's 1 m/s limit). With end_descending: 0.3 m, 10 cm "
-                                  "above the gear, where the plan hands over to the constant final descent")
+                                  "gave 0.7-1.0 against the gear's 1 m/s limit). The speed preset, with end_descending, "
+                                  "sets 0.3 m, 10 cm above the gear, where the plan hands over to the constant final "
+                                  "descent")
     final_descent_speed: float = param(0.3, gt=0.0, le=2.0,
                                        doc="[m/s] descent relative to the deck after the plan ends (with "
-                                           "end_descending also at its end: 0.6 there, measured against 0.5 and 0.7 "
+                                           "end_descending also at its end; the speed preset sets 0.6, measured "
+                                           "against 0.5 and 0.7 "
                                            "in the headwind, at 18 m/s, on the circle and stop-and-go: bench/RESULTS.md "
                                            "2026-12-24)")
     end_descending: bool = param(False, doc="the plan ends at end_height descending at final_descent_speed, and the "
@@ -193,7 +196,8 @@ def level_carry(cfg: LandingConfig, v_air: float, feet_B=None, held: float = 0.0
     :meth:`LandingController.level_loss` predicts it along the plan); it
     loses ``dv`` (:func:`_level_off_loss`), gained over ``level_ramp_s`` (R) first: carried
     ``dv R / 2`` during the gain and ``dv T`` less the position lost while it is lost (20 cm
-    in 15 m/s of air, 18 cm at 14 m/s, with the 0.6 m/s contact descent; 23 and 20 cm at 0.5)."""
+    in 15 m/s of air, 18 cm at 14 m/s, with the speed preset's 0.6 m/s contact descent; 23 and 20 cm
+    with the default end's assumed 0.5)."""
     pc = cfg.position
     a_d = pc.drag_gain_xy(v_air, 0.0) * v_air + float(held)
     lift = 0.0
@@ -308,7 +312,7 @@ class LandingController:
         integral, ``a_d`` (2,) [m/s^2]. The level-off lasts ``T``: ``level_lead_s`` plus the
         time the lowest foot takes to descend by what levelling lifts it (a vehicle leaning
         20 deg brings its front feet 3.6-4.3 cm lower than level: ~0.08 s more at 0.5 m/s,
-        0.07 s at the default 0.6;
+        0.07 s at the speed preset's 0.6;
         the two contacts predicted by :meth:`contact_in`, at the time ``t`` [s]);
         with the attitude following the level command at ``attitude_tau_s`` (tau) the vehicle
         loses ``a_d (T - tau (1 - e^(-T/tau)))`` (:func:`_level_off_loss`; 0.56 m/s in 16 m/s of air at T 0.22 s, 0.66

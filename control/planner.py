@@ -67,9 +67,10 @@ Cost (eqs. 17-19), as time integrals so weights do not depend on N or T::
     and prints no form; this one is the choice of a careful engineer, measured: the
     alternative ``"hover"``, ``|[a_z - g, theta]|^2`` (the default before), charged a lower
     thrust but not a tilt, so its plans descended by TILTING (35 deg on the first step of a
-    still-air 10 m/s landing, the thrust's vertical part lost sideways), surged 0.3 m ahead of
-    the start-end line and back, and each re-plan reversed the last (+-0.7 m/s along the
-    track in still air); measured in the loop, bench/RESULTS.md 2026-12-24). The literal
+    still-air 10 m/s landing, the thrust's vertical part lost sideways), made 83 % of its
+    along-track way in the first second and went back 3 cm, and each re-plan reversed the
+    last (+-0.7 m/s along the track in still air; measured in the loop, bench/RESULTS.md
+    2026-12-24). The literal
     ``|u|^2`` (``"literal"``, kept for comparison) rewards dropping thrust, pulling a_z
     towards 0 against the dynamics, and scales far worse (bench/bench_planner.py).
 
