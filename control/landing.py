@@ -106,8 +106,8 @@ class LandingConfig:
                                     "the flight tilt)")
     contact_prediction: str = param("plan", choices=("descent", "plan"),
                                     doc="how the level-off predicts the contact "
-                                        "(:meth:`LandingController.contact_in`): along the plan's descent (since "
-                                        "2026-12-24; it flared at its end before end_descending), or the lowest foot's height over the descent speed now (before: traced in a "
+                                        "(:meth:`LandingController.contact_in`): along the plan's descent, which "
+                                        "flares at its end unless end_descending (since 2026-12-24), or the lowest foot's height over the descent speed now (before: traced in a "
                                         "headwind it levelled 0.41 s before the contact instead of 0.15 s and lost "
                                         "the pace of 0.4 s of unopposed drag)")
     level_tilt_deg: float = param(0.0, ge=0.0, lt=90.0,
@@ -164,8 +164,8 @@ def landing_request(t: float, p_W, v_W, target: TargetState, cfg: LandingConfig 
                     planner_cfg: PlannerConfig = PlannerConfig(), horizon: float | None = None,
                     wind_W=None, feet_B=None, integral_W=None) -> PlanRequest:
     """The planning problem from the quadrotor at ``p_W``, ``v_W`` (3,) [m, m/s] in W
-    at time ``t`` [s] to the deck: end ``[-c, 0, end_height, -final_descent_speed]`` (no
-    relative horizontal speed; 0 vertical without ``end_descending``;
+    at time ``t`` [s] to the deck: end ``[-c, 0, end_height, 0]`` (zero relative velocity;
+    with ``end_descending`` the vertical one ``-final_descent_speed``;
     ``c`` 0, the tag centre, unless the level-off's lead will carry the vehicle ahead:
     :func:`level_carry`, with the gear's ``feet_B`` (n, 3) [m] and the position PID's
     integral ``integral_W`` (3,) [m/s^2], the disturbance it holds, which the level-off
