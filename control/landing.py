@@ -291,9 +291,10 @@ class LandingController:
         drag is compensated with (None: still air). The reference returned, and the error
         against it, include the level-off's lead (:meth:`level_lead`) while it is applied."""
         ref = landing_reference(self.plan, t, target, self.cfg)
-        contact_s = self.contact_in(p_W, v_W, target, R_WB, t)   # once a step: the level-off and its lead
-        self._levelled = self._levelled or self.levelling(p_W, v_W, target, R_WB, t, contact_s=contact_s)
-        level = self._levelled   # latched: once begun, this attempt stays level to the contact
+        if not self._levelled:   # latched: once begun, this attempt stays level to the contact
+            contact_s = self.contact_in(p_W, v_W, target, R_WB, t)   # once a step: the level-off and its lead
+            self._levelled = self.levelling(p_W, v_W, target, R_WB, t, contact_s=contact_s)
+        level = self._levelled
         self._applied = (np.zeros(3), np.zeros(3))
         if self.cfg.level_compensate and not level and self.cfg.level_lead_s > 0.0:
             dp, dv, da = self.level_lead(t, p_W, v_W, target, R_WB, wind_W, contact_s=contact_s)

@@ -375,8 +375,9 @@ class LandingFrame:
 
 # --------------------------------------------------------------------------- the model, written once
 #
-# _accel (the model), _phis and _flow (its exact flow), _hold_inputs (its hover-and-
-# drag inputs) and _cost (J) are the only definitions of the dynamics and the cost.
+# _accel (the model), _phis and _flow (its exact flow), _hold_thrust and _hold_inputs (its
+# hover-and-drag thrust and inputs) and _cost (J) are the only definitions of the dynamics
+# and the cost.
 # They are written over an array namespace ``xp``: ``math`` for floats, :data:`_NP`
 # for numpy arrays (shoot, rollout, cost_terms, check_plan, plan_sample, seed_guess,
 # SLSQP's cost and defects), the ``casadi`` module for the NLP's symbols (:func:`_nlp`:
@@ -431,12 +432,16 @@ def _flow(X, U, dt, v_platform, cx: float, cq: float, cz: float, g: float, xp):
     return x + p1x * xdot + p2x * fx, ex * xdot + p1x * fx, z + p1z * zdot + p2z * fz, ez * zdot + p1z * fz
 
 
-def _hold_inputs(xdot, zdot, v_platform, cx: float, cq: float, cz: float, g: float, xp):
-    """Inputs ``(a_z, theta)`` that hold the relative velocity (xdot, zdot) against
-    gravity and drag (where :func:`_accel` is zero)."""
+def _hold_thrust(xdot, zdot, v_platform, cx: float, cq: float, cz: float, g: float, xp):
+    """The thrust vector ``(fx, fz)`` [m/s^2] (along x, along z) that holds the relative
+    velocity (xdot, zdot) against gravity and drag (where :func:`_accel` is zero)."""
     c, d0 = _xdrag(v_platform, cx, cq, xp)
-    fx = d0 + c * xdot
-    fz = g + cz * zdot
+    return d0 + c * xdot, g + cz * zdot
+
+
+def _hold_inputs(xdot, zdot, v_platform, cx: float, cq: float, cz: float, g: float, xp):
+    """Inputs ``(a_z, theta)`` of :func:`_hold_thrust`'s thrust vector."""
+    fx, fz = _hold_thrust(xdot, zdot, v_platform, cx, cq, cz, g, xp)
     return xp.hypot(fx, fz), xp.atan2(fx, fz)
 
 
@@ -514,7 +519,7 @@ def _u_ref(cfg: PlannerConfig, v_platform, xp) -> tuple:
     the air speed ``v_platform``, and gravity); else ``("inputs", a_ref, 0)`` with a_ref g
     (hover) or 0 (literal)."""
     if cfg.input_cost == "thrust":
-        return "thrust", _xdrag(v_platform, cfg.drag_x, cfg.drag_x_quad, xp)[1], cfg.g
+        return ("thrust", *_hold_thrust(0.0, 0.0, v_platform, cfg.drag_x, cfg.drag_x_quad, cfg.drag_z, cfg.g, xp))
     return "inputs", (cfg.g if cfg.input_cost == "hover" else 0.0), 0.0
 
 
