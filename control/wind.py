@@ -44,9 +44,12 @@ class WindEstimateConfig:
     accel_sigma: float = param(0.3, gt=0.0, le=20.0,
                                doc="[m/s^2] white process noise of the horizontal acceleration model (thrust, "
                                    "attitude and drag-model errors; chosen)")
-    wind_walk: float = param(0.5, gt=0.0, le=20.0,
-                             doc="[m/s/sqrt(s)] random walk of the wind (chosen: the mean and the slow gusts "
-                                 "are followed within ~1 s, the Dryden model's fast part is not)")
+    wind_walk: float = param(3.0, gt=0.0, le=20.0,
+                             doc="[m/s/sqrt(s)] random walk of the wind: 3.0 gives the least error against the "
+                                 "true wind in a 5 m/s mean with light Dryden turbulence (1.08 / 0.93 m/s RMS head- "
+                                 "/ crosswind against 1.51 / 1.33 with 0.5, the value before 2026-12-24, and 1.47 / "
+                                 "1.41 with 8; tests/control/test_wind.py), its gusts followed, not only the mean; "
+                                 "in still air the estimate is noisier (0.66 -> 1.0 m/s RMS in the loop)")
     vel_sigma: float = param(0.1, gt=0.0, le=10.0,
                              doc="[m/s] the navigation velocity's noise (the GNSS preset's vel_sigma_mps)")
     wind_sigma0: float = param(5.0, gt=0.0, le=50.0, doc="[m/s] the wind's prior standard deviation (prior mean 0)")

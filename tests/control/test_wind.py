@@ -9,6 +9,7 @@ from alight.control.command import AttitudeCommand
 from alight.control.pid import PositionControllerConfig
 from alight.control.wind import WindEstimateConfig, WindEstimator
 from alight.scenes import plant as P
+from alight.scenes.turbulence import DrydenConfig, DrydenTurbulence
 
 PC = PositionControllerConfig()
 DT = 0.01
@@ -37,19 +38,54 @@ def test_steady_flight_gives_the_wind_within_the_drag_models_mismatch(wind):
     # the filter's model is the controller's world-frame drag fit, the plant's drag is
     # body-frame: they differ by up to 0.6 deg of tilt, ~0.4 m/s of wind at 10 m/s (measured
     # 0.36 m/s in a 5 m/s headwind, 0.66 in 8 m/s); the noise averages to a few cm/s
+    # averages to a few cm/s over 2 s; the random walk that follows gusts (the default 3.0)
+    # lets the noise in at 0.33-0.44 m/s std (0.5 walked: < 0.15)
     est = _fly(wind, 5.0)
     last = est[-200:, :2]
     np.testing.assert_allclose(last.mean(axis=0), wind[:2], atol=0.4 + 0.05 * math.hypot(*wind[:2]))
-    assert np.all(last.std(axis=0) < 0.15)
+    assert np.all(last.std(axis=0) < 0.5)
     assert np.all(est[:, 2] == 0.0)   # no vertical wind estimated
 
 
 def test_a_wind_that_sets_in_is_followed_within_seconds():
     # a 5 m/s headwind from t = 2 s under a held command (the vehicle slows from 10 to 5.6 m/s)
+    # (measured: -4.6 m/s 0.5 s after it, the last 2 s -5.03 +- 0.37)
     est = _fly((0.0, 0.0, 0.0), 8.0, later=(2.0, (-5.0, 0.0, 0.0)))
-    assert abs(est[195, 0]) < 0.4                 # before it: still air
-    assert -5.0 < est[400, 0] < -3.0              # 2 s after: most of it
-    assert est[-1, 0] == pytest.approx(-5.0, abs=0.6)
+    assert np.all(np.abs(est[100:200, 0]) < 1.2)  # before it: still air, within the noise
+    assert -5.8 < est[250, 0] < -3.5              # 0.5 s after: most of it
+    assert est[600:, 0].mean() == pytest.approx(-5.0, abs=0.5)
+
+
+def _turbulent_rmse(walk, mean_W, seed, seconds=15.0):
+    """[m/s] RMS error of the filter (random walk ``walk``) against the TRUE wind: the mean
+    ``mean_W`` plus light Dryden turbulence, the plant trimmed at 10 m/s with its command
+    held, after a 5 s settle."""
+    rng = np.random.default_rng(seed)
+    cfg = P.PlantConfig()
+    q = P.trim([0.0, 0.0, 10.0], (10.0, 0.0, 0.0), 0.0, cfg, mean_W)
+    cmd = AttitudeCommand(float(q.rpy[0]), float(q.rpy[1]), q.thrust, yaw=0.0)
+    est = WindEstimator(WindEstimateConfig(wind_walk=walk), PC.drag_xy, PC.drag_quad_xy)
+    turb = DrydenTurbulence(DrydenConfig(enabled=True), mean_W, np.random.default_rng(seed + 100))
+    w = np.asarray(mean_W, dtype=float) + turb.advance(DT, 15.0)
+    err = []
+    for k in range(int(round(seconds / DT))):
+        e = est.update(DT, q.v_W + rng.normal(0.0, 0.1, 3), q.R_WB, cmd.thrust)
+        if k * DT > 5.0:
+            err.append(e[:2] - w[:2])
+        q = P.step(q, cmd, DT, cfg, w)
+        w = np.asarray(mean_W, dtype=float) + turb.advance(DT, float(np.linalg.norm(q.v_W - w)))
+    return float(np.sqrt(np.mean(np.sum(np.square(err), axis=1))))
+
+
+@pytest.mark.parametrize("mean_W", [(-5.0, 0.0, 0.0), (0.0, 5.0, 0.0)])
+def test_the_default_random_walk_follows_dryden_gusts_best(mean_W):
+    # measured over seeds 0-5, 20 s: RMS 1.08 / 0.93 m/s (head / cross) with the default 3.0,
+    # 1.51 / 1.33 with 0.5 (the mean only), 1.47 / 1.41 with 8 (the velocity noise let in)
+    default = WindEstimateConfig().wind_walk
+    rmse = {walk: np.mean([_turbulent_rmse(walk, mean_W, s) for s in (0, 1)]) for walk in (0.5, default, 8.0)}
+    assert rmse[default] < 1.2
+    assert rmse[default] < 0.8 * rmse[0.5]
+    assert rmse[default] < 0.85 * rmse[8.0]
 
 
 def test_bad_steps_are_refused_and_the_estimate_is_bounded():

@@ -847,12 +847,13 @@ def test_the_level_offs_lead_lands_a_fast_platform_at_its_speed():
     # gained before it (contact_prediction "plan", level_compensate), the vehicle meets the
     # deck at its speed; predicted from the descent speed and not led it levelled early and
     # arrived behind the deck's pace. Measured: the median along-track speed relative to the
-    # deck at contact -0.05 against -0.32 m/s, every flight landed either way. With today's
-    # defaults (the planner's thrust-vector input cost since 2026-12-24) too.
+    # deck at contact -0.05 against -0.32 m/s, every flight landed either way (flown with the
+    # wind estimate's slow random walk of then). With today's defaults (the planner's
+    # thrust-vector input cost and the gust-following wind estimate since 2026-12-24) too.
     from alight.config import replace_path
 
     flared = (("landing.end_descending", False), ("landing.end_height", 0.1), ("landing.final_descent_speed", 0.3),
-              ("planner.input_cost", "hover"))
+              ("planner.input_cost", "hover"), ("wind_estimate.wind_walk", 0.5))
     med = {}
     for led in (True, False, "today"):
         vx = []
@@ -875,8 +876,8 @@ def test_the_level_offs_lead_lands_a_fast_platform_at_its_speed():
 def _headwind(seed: int, old_end: bool = False) -> LandConfig:
     """The speed preset's headwind cell, geometric (10 m/s deck, 5 m/s headwind + Dryden, the
     nested pad, the pointing gimbal, the plan ending descending); ``old_end``: the plan ending
-    at rest 0.1 m up (the default end) and the planner's hover input cost (the default
-    before 2026-12-24)."""
+    at rest 0.1 m up (the default end), the planner's hover input cost and the wind estimate's
+    slow random walk (0.5 m/s/sqrt(s)), the defaults before 2026-12-24."""
     from alight.config import replace_path
 
     cfg = load_scenario("default")
@@ -885,7 +886,7 @@ def _headwind(seed: int, old_end: bool = False) -> LandConfig:
                         ("gimbal.pitch_limit_deg", 90.0), ("scenario.platform.motion.speed", 10.0),
                         ("wind.dryden.enabled", True), ("wind.mean_W", (-5.0, 0.0, 0.0))):
         cfg = replace_path(cfg, path, value)
-    ends = ((("planner.input_cost", "hover"),) if old_end else
+    ends = ((("planner.input_cost", "hover"), ("wind_estimate.wind_walk", 0.5)) if old_end else
             (("landing.end_descending", True), ("landing.end_height", 0.3), ("landing.final_descent_speed", 0.6)))
     for path, value in ends:
         cfg = replace_path(cfg, path, value)
@@ -897,9 +898,11 @@ def test_the_contact_comes_at_the_final_descent_speed_in_a_headwind():
     # gear met the deck inside the plan's flare at 0.85-1.0 m/s, 5.5-7.5 deg from level) and
     # the hover input cost, 0 and 1 landed either way. With the plan ending descending at
     # 0.6 m/s 10 cm above the contact height (the speed preset's) and the thrust-vector input
-    # cost, every one lands at that descent, level. Measured (geometric, seeds 0-149): 147/150
-    # landed against 129/150.
-    speeds = {}
+    # cost, every one lands at that descent, near level (with the wind estimate that follows
+    # the gusts, 2026-12-24: 1.9-4.5 deg, seed 18 7.3 deg, a gust at the contact; the cell's
+    # median 2.9 deg either way). Measured (geometric, seeds 0-149): 147/150 landed against
+    # 129/150 (146/150 with the gust-following wind estimate).
+    speeds, tilts = {}, []
     for old in (False, True):
         for seed in (0, 1, 18, 21, 46):
             res = ClosedLoop(_headwind(seed, old)).run()
@@ -908,6 +911,8 @@ def test_the_contact_comes_at_the_final_descent_speed_in_a_headwind():
             speeds[old, seed] = td.descent_speed
             if not old:
                 assert td.success, (seed, td.failure_mode, td.reasons)
-                assert 0.45 < td.descent_speed < 0.75 and math.degrees(td.tilt) < 5.0, (seed, td.descent_speed,
+                assert 0.45 < td.descent_speed < 0.75 and math.degrees(td.tilt) < 9.0, (seed, td.descent_speed,
                                                                                         td.tilt)
+                tilts.append(math.degrees(td.tilt))
+    assert np.median(tilts) < 5.0, tilts
     assert max(speeds[True, s] for s in (18, 21, 46)) > 0.8, speeds   # the old end: the hard contacts
