@@ -49,7 +49,8 @@ class WindEstimateConfig:
                                  "true wind in a 5 m/s mean with light Dryden turbulence (1.08 / 0.93 m/s RMS head- "
                                  "/ crosswind against 1.51 / 1.33 with 0.5, the value before 2026-12-24, and 1.47 / "
                                  "1.41 with 8; tests/control/test_wind.py), its gusts followed, not only the mean; "
-                                 "in still air the estimate is noisier (0.66 -> 1.0 m/s RMS in the loop)")
+                                 "in still air the estimate is noisier (the speed preset's still-air flights: a median 1.07 m/s RMS "
+                                 "against the true wind, 0.74 before; the Dryden cells 1.44, 1.65 before)")
     vel_sigma: float = param(0.1, gt=0.0, le=10.0,
                              doc="[m/s] the navigation velocity's noise (the GNSS preset's vel_sigma_mps)")
     wind_sigma0: float = param(5.0, gt=0.0, le=50.0, doc="[m/s] the wind's prior standard deviation (prior mean 0)")

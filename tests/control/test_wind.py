@@ -37,9 +37,9 @@ def _fly(wind, seconds, v_W=(10.0, 0.0, 0.0), seed=0, later=None):
 def test_steady_flight_gives_the_wind_within_the_drag_models_mismatch(wind):
     # the filter's model is the controller's world-frame drag fit, the plant's drag is
     # body-frame: they differ by up to 0.6 deg of tilt, ~0.4 m/s of wind at 10 m/s (measured
-    # 0.36 m/s in a 5 m/s headwind, 0.66 in 8 m/s); the noise averages to a few cm/s
-    # averages to a few cm/s over 2 s; the random walk that follows gusts (the default 3.0)
-    # lets the noise in at 0.33-0.44 m/s std (0.5 walked: < 0.15)
+    # 0.36 m/s in a 5 m/s headwind, 0.66 in 8 m/s); the noise averages to a few cm/s over
+    # 2 s; the random walk that follows gusts (the default 3.0) lets it in at 0.33-0.44 m/s
+    # std (the walk 0.5: < 0.15)
     est = _fly(wind, 5.0)
     last = est[-200:, :2]
     np.testing.assert_allclose(last.mean(axis=0), wind[:2], atol=0.4 + 0.05 * math.hypot(*wind[:2]))
@@ -66,7 +66,7 @@ def _turbulent_rmse(walk, mean_W, seed, seconds=15.0):
     cmd = AttitudeCommand(float(q.rpy[0]), float(q.rpy[1]), q.thrust, yaw=0.0)
     est = WindEstimator(WindEstimateConfig(wind_walk=walk), PC.drag_xy, PC.drag_quad_xy)
     turb = DrydenTurbulence(DrydenConfig(enabled=True), mean_W, np.random.default_rng(seed + 100))
-    w = np.asarray(mean_W, dtype=float) + turb.advance(DT, 15.0)
+    w = np.asarray(mean_W, dtype=float) + turb.advance(DT, float(np.linalg.norm(q.v_W - np.asarray(mean_W))))
     err = []
     for k in range(int(round(seconds / DT))):
         e = est.update(DT, q.v_W + rng.normal(0.0, 0.1, 3), q.R_WB, cmd.thrust)
@@ -78,9 +78,11 @@ def _turbulent_rmse(walk, mean_W, seed, seconds=15.0):
 
 
 @pytest.mark.parametrize("mean_W", [(-5.0, 0.0, 0.0), (0.0, 5.0, 0.0)])
-def test_the_default_random_walk_follows_dryden_gusts_best(mean_W):
-    # measured over seeds 0-5, 20 s: RMS 1.08 / 0.93 m/s (head / cross) with the default 3.0,
-    # 1.51 / 1.33 with 0.5 (the mean only), 1.47 / 1.41 with 8 (the velocity noise let in)
+def test_the_default_random_walk_follows_dryden_gusts_better_than_a_slow_or_a_fast_one(mean_W):
+    # walks 0.5 (the mean only; the default before 2026-12-24) / 3.0 (the default) / 8 (the
+    # velocity noise let in), seeds 0-1, 15 s: RMS 1.62 / 1.09 / 1.45 m/s in the headwind, 1.41
+    # / 0.96 / 1.38 in the crosswind (seeds 0-5, 20 s, bench/RESULTS.md: 1.51 / 1.08 / 1.47 and
+    # 1.33 / 0.93 / 1.41; 2 and 4 within 0.05 of 3.0)
     default = WindEstimateConfig().wind_walk
     rmse = {walk: np.mean([_turbulent_rmse(walk, mean_W, s) for s in (0, 1)]) for walk in (0.5, default, 8.0)}
     assert rmse[default] < 1.2

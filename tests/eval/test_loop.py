@@ -773,8 +773,9 @@ def test_the_wind_estimate_holds_the_tracking_set_point_in_a_headwind():
     # the drag of 15 m/s of air against 0.22 g compensated on the ground speed: the tracker
     # trails its set-point (0.5 m behind the tag) until the integral catches up; compensated
     # on the estimated air speed it does not. Same seed, same world: only the estimate differs.
-    # Measured, seeds 0-2: the true lag while tracking a median 0.00-0.07 m with the estimate,
-    # 0.24-0.32 m without; the error over the first 2 s 0.11-0.18 against 0.45-0.49 m.
+    # Measured, seeds 0-2 (2026-12-24, the walk 3.0): the true lag while tracking a median
+    # -0.01-0.07 m with the estimate, 0.27-0.64 m behind without; the error over the first 2 s
+    # 0.09-0.18 against 0.45-0.64 m.
     runs = {}
     for estimate in (True, False):
         res = ClosedLoop(_headwind_config(estimate)).run()
@@ -911,7 +912,7 @@ def test_the_contact_comes_at_the_final_descent_speed_in_a_headwind():
             speeds[old, seed] = td.descent_speed
             if not old:
                 assert td.success, (seed, td.failure_mode, td.reasons)
-                assert 0.45 < td.descent_speed < 0.75 and math.degrees(td.tilt) < 9.0, (seed, td.descent_speed,
+                assert 0.45 < td.descent_speed < 0.75 and math.degrees(td.tilt) < 8.0, (seed, td.descent_speed,
                                                                                         td.tilt)
                 tilts.append(math.degrees(td.tilt))
     assert np.median(tilts) < 5.0, tilts
