@@ -11,14 +11,19 @@ from alight.control.pid import TargetState
 from alight.control.planner import Planner, PlannerConfig
 
 
-@pytest.fixture(scope="module")
-def plan_14():
-    # a platform at 14 m/s: the plan's feed-forward leans the vehicle ~20 deg into the drag
+def _plan_14(cfg: LandingConfig = LandingConfig()):
+    """The landing plan from 2 m above and 1 m behind a deck at 14 m/s (0.5 m high), its end
+    from ``cfg``: the plan's feed-forward leans the vehicle ~20 deg into the drag."""
     target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
-    req = landing_request(0.0, [-1.0, 0.0, 2.5], [14.0, 0.0, 0.0], target, LandingConfig(), PlannerConfig())
-    plan = Planner(PlannerConfig()).plan(req)
+    plan = Planner(PlannerConfig()).plan(landing_request(0.0, [-1.0, 0.0, 2.5], [14.0, 0.0, 0.0], target, cfg,
+                                                         PlannerConfig()))
     assert plan.success
     return plan
+
+
+@pytest.fixture(scope="module")
+def plan_14():
+    return _plan_14()
 
 
 def _command(plan, cfg, height, descent=0.5):
@@ -175,9 +180,8 @@ def test_the_plan_predicts_the_contact_through_its_flare():
     from alight.control.planner import plan_sample
     cfg = LandingConfig(contact_prediction="plan", end_descending=False, end_height=0.1, final_descent_speed=0.3)
     target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
-    plan_14 = Planner(PlannerConfig()).plan(landing_request(0.0, [-1.0, 0.0, 2.5], [14.0, 0.0, 0.0], target, cfg,
-                                                            PlannerConfig()))   # (not the fixture: at rest)
-    assert plan_14.success and plan_14.zdot[-1] == pytest.approx(0.0, abs=1e-9)
+    plan_14 = _plan_14(cfg)   # the end pinned at rest, whatever the defaults
+    assert plan_14.zdot[-1] == pytest.approx(0.0, abs=1e-9)
     ctl = LandingController(plan_14, cfg, gear_height=0.2)
     ts = np.arange(plan_14.t[0], plan_14.t_end + 2.0, 0.001)
     z = np.array([plan_sample(plan_14, t).z if t < plan_14.t_end
@@ -283,9 +287,7 @@ def test_the_plan_ends_descending_into_the_steady_final_descent():
     from alight.control.landing import landing_reference
     cfg = LandingConfig(end_descending=True, end_height=0.3, final_descent_speed=0.6)
     target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
-    plan_14 = Planner(PlannerConfig()).plan(landing_request(0.0, [-1.0, 0.0, 2.5], [14.0, 0.0, 0.0], target, cfg,
-                                                            PlannerConfig()))
-    assert plan_14.success
+    plan_14 = _plan_14(cfg)
     assert plan_14.z[-1] == pytest.approx(0.3, abs=1e-6) and plan_14.zdot[-1] == pytest.approx(-0.6, abs=1e-6)
     assert plan_14.xdot[-1] == pytest.approx(0.0, abs=1e-6)
     before = landing_reference(plan_14, plan_14.t_end - 1e-4, target, cfg)
