@@ -15,21 +15,27 @@ PC = PositionControllerConfig()
 DT = 0.01
 
 
-def _fly(wind, seconds, v_W=(10.0, 0.0, 0.0), seed=0, later=None):
+def _fly(wind, seconds, v_W=(10.0, 0.0, 0.0), seed=0, later=None, walk=None, dryden=False):
     """The M100 plant trimmed at ``v_W`` in ``wind`` (3,), its trim command held; the filter
-    fed the velocity with the navigation's 0.1 m/s white noise. ``later``: (t, wind) a
-    change of the true wind at t. Returns the estimates (n, 3), one per 10 ms step."""
+    (its random walk ``walk``; None: the default) fed the velocity with the navigation's 0.1
+    m/s white noise. ``later``: (t, wind) a change of the true wind at t; ``dryden``: light
+    Dryden turbulence on top (seeded from ``seed``). Returns the estimates and the true winds
+    (n, 3) each, one per 10 ms step (the wind that acts over the step the estimate precedes)."""
     rng = np.random.default_rng(seed)
     cfg = P.PlantConfig()
     q = P.trim([0.0, 0.0, 10.0], v_W, 0.0, cfg, wind)
     cmd = AttitudeCommand(float(q.rpy[0]), float(q.rpy[1]), q.thrust, yaw=0.0)
-    est = WindEstimator(WindEstimateConfig(), PC.drag_xy, PC.drag_quad_xy)
-    out = []
+    est = WindEstimator(WindEstimateConfig() if walk is None else WindEstimateConfig(wind_walk=walk),
+                        PC.drag_xy, PC.drag_quad_xy)
+    turb = DrydenTurbulence(DrydenConfig(enabled=True), wind, np.random.default_rng(seed + 100)) if dryden else None
+    out, true, w = [], [], np.asarray(wind, dtype=float)
     for k in range(int(round(seconds / DT))):
-        w = wind if later is None or k * DT < later[0] else later[1]
+        base = np.asarray(wind if later is None or k * DT < later[0] else later[1], dtype=float)
+        w = base if turb is None else base + turb.advance(DT, float(np.linalg.norm(q.v_W - w)))
         out.append(est.update(DT, q.v_W + rng.normal(0.0, 0.1, 3), q.R_WB, cmd.thrust))
+        true.append(w)
         q = P.step(q, cmd, DT, cfg, w)
-    return np.array(out)
+    return np.array(out), np.array(true)
 
 
 @pytest.mark.parametrize("wind", [(0.0, 0.0, 0.0), (-5.0, 0.0, 0.0), (5.0, 0.0, 0.0), (0.0, 5.0, 0.0),
@@ -40,7 +46,7 @@ def test_steady_flight_gives_the_wind_within_the_drag_models_mismatch(wind):
     # 0.36 m/s in a 5 m/s headwind, 0.66 in 8 m/s); the noise averages to a few cm/s over
     # 2 s; the random walk that follows gusts (the default 3.0) lets it in at 0.33-0.44 m/s
     # std (the walk 0.5: < 0.15)
-    est = _fly(wind, 5.0)
+    est, _ = _fly(wind, 5.0)
     last = est[-200:, :2]
     np.testing.assert_allclose(last.mean(axis=0), wind[:2], atol=0.4 + 0.05 * math.hypot(*wind[:2]))
     assert np.all(last.std(axis=0) < 0.5)
@@ -50,7 +56,7 @@ def test_steady_flight_gives_the_wind_within_the_drag_models_mismatch(wind):
 def test_a_wind_that_sets_in_is_followed_within_seconds():
     # a 5 m/s headwind from t = 2 s under a held command (the vehicle slows from 10 to 5.6 m/s)
     # (measured: -4.6 m/s 0.5 s after it, the last 2 s -5.03 +- 0.37)
-    est = _fly((0.0, 0.0, 0.0), 8.0, later=(2.0, (-5.0, 0.0, 0.0)))
+    est, _ = _fly((0.0, 0.0, 0.0), 8.0, later=(2.0, (-5.0, 0.0, 0.0)))
     assert np.all(np.abs(est[100:200, 0]) < 1.2)  # before it: still air, within the noise
     assert -5.8 < est[250, 0] < -3.5              # 0.5 s after: most of it
     assert est[600:, 0].mean() == pytest.approx(-5.0, abs=0.5)
@@ -60,20 +66,8 @@ def _turbulent_rmse(walk, mean_W, seed, seconds=15.0):
     """[m/s] RMS error of the filter (random walk ``walk``) against the TRUE wind: the mean
     ``mean_W`` plus light Dryden turbulence, the plant trimmed at 10 m/s with its command
     held, after a 5 s settle."""
-    rng = np.random.default_rng(seed)
-    cfg = P.PlantConfig()
-    q = P.trim([0.0, 0.0, 10.0], (10.0, 0.0, 0.0), 0.0, cfg, mean_W)
-    cmd = AttitudeCommand(float(q.rpy[0]), float(q.rpy[1]), q.thrust, yaw=0.0)
-    est = WindEstimator(WindEstimateConfig(wind_walk=walk), PC.drag_xy, PC.drag_quad_xy)
-    turb = DrydenTurbulence(DrydenConfig(enabled=True), mean_W, np.random.default_rng(seed + 100))
-    w = np.asarray(mean_W, dtype=float) + turb.advance(DT, float(np.linalg.norm(q.v_W - np.asarray(mean_W))))
-    err = []
-    for k in range(int(round(seconds / DT))):
-        e = est.update(DT, q.v_W + rng.normal(0.0, 0.1, 3), q.R_WB, cmd.thrust)
-        if k * DT > 5.0:
-            err.append(e[:2] - w[:2])
-        q = P.step(q, cmd, DT, cfg, w)
-        w = np.asarray(mean_W, dtype=float) + turb.advance(DT, float(np.linalg.norm(q.v_W - w)))
+    est, true = _fly(mean_W, seconds, seed=seed, walk=walk, dryden=True)
+    err = (est - true)[int(round(5.0 / DT)) + 1:, :2]
     return float(np.sqrt(np.mean(np.sum(np.square(err), axis=1))))
 
 
