@@ -15,7 +15,10 @@ turn with the heading at the yaw rate omega (:meth:`~alight.control.pid.TargetSt
 with ``a_tag`` the target's forward and centripetal ``v omega e_y`` acceleration. Before
 the level-off (:meth:`LandingController.level_lead`) the reference also leads by the
 speed the level-off will lose to the drag, and the plan then ends behind the tag by what
-that lead carries the vehicle ahead (:func:`level_carry`), not at the tag centre. The
+that lead carries the vehicle ahead (:func:`level_carry`), not at the tag centre; with
+``level_across`` (the default) the lead goes across the path too, counting the deck's
+centripetal acceleration, is carried into W with the frame's turn, and the reference aims
+outside the turn by what it carries the vehicle across (:meth:`LandingController.aim_across`). The
 plan itself is solved in the x-z plane without the frame's rotation terms (its dynamics
 do not see them: at 10 m/s on a 30 m circle the Coriolis term 2 omega xdot is
 0.7 m/s^2 at 1 m/s of relative speed, which the feed-forward above supplies and the
@@ -110,6 +113,13 @@ class LandingConfig:
                                         "flares at its end unless end_descending (since 2026-12-24), or the lowest foot's height over the descent speed now (before: traced in a "
                                         "headwind it levelled 0.41 s before the contact instead of 0.15 s and lost "
                                         "the pace of 0.4 s of unopposed drag)")
+    contact_error: str = param("pid", choices=("hold", "pid"),
+                               doc="with contact_prediction 'plan': the vehicle's vertical error from the "
+                                   "reference in the prediction: its speed error held ('hold'), or taken out as "
+                                   "the position PID's closed loop does (kp, kd of position.z: 'pid'); held, a "
+                                   "vehicle 0.2 m/s faster than its plan 0.6 s out was predicted to touch 0.3 s "
+                                   "early, and the lead latched then was held that much longer (measured on the "
+                                   "circle)")
     level_tilt_deg: float = param(0.0, ge=0.0, lt=90.0,
                                   doc="[deg] the tilt limit of the level-off (0: level)")
     level_compensate: bool = param(True, doc="before the level-off, lead the reference by what the level-off "
@@ -124,6 +134,14 @@ class LandingConfig:
     level_aim: bool = param(True, doc="with level_compensate: the plan ends behind the tag by what the lead will "
                                       "carry the vehicle ahead (:func:`level_carry`), so the contact is at the "
                                       "tag, not ahead of it")
+    level_across: bool = param(True, doc="with level_compensate: the level-off's loss is led across the path "
+                                          "too, and the deck's centripetal acceleration (v omega, which the "
+                                          "reference feeds forward and the level vehicle no longer follows) "
+                                          "counted in it; with level_aim the reference is moved across by what "
+                                          "that lead carries the vehicle (:func:`level_carry_P`), blended in over "
+                                          "level_ramp_s from the landing's start. Off: across the path the loss "
+                                          "is left to the PID (on a 30 m circle at 10 m/s the contacts came "
+                                          "0.6-0.8 m/s sideways)")
     contact_descent_mps: float = param(0.5, gt=0.0, le=3.0,
                                        doc="[m/s] the descent speed at contact :func:`level_carry` assumes for the "
                                            "lifted foot's time when the plan ends at rest (end_descending off; "
@@ -178,7 +196,10 @@ def landing_request(t: float, p_W, v_W, target: TargetState, cfg: LandingConfig 
     v_air = float(target.v) - (0.0 if wind_W is None else float(np.asarray(wind_W, dtype=float) @ target.e_x))
     held = 0.0 if integral_W is None else float(np.asarray(integral_W, dtype=float)[:2] @ target.e_x[:2])
     lead = cfg.level_compensate and cfg.level_aim and cfg.level_lead_s > 0.0
-    carry = level_carry(cfg, v_air, feet_B, held) if lead else 0.0
+    if lead and cfg.level_across:   # the lean and the level-off's length from the force across too
+        carry = float(level_carry_P(cfg, held_force_P(cfg, target, wind_W, integral_W), feet_B)[0])
+    else:
+        carry = level_carry(cfg, v_air, feet_B, held) if lead else 0.0
     end = np.array([-carry, 0.0, cfg.end_height, -cfg.final_descent_speed if cfg.end_descending else 0.0])
     T = horizon_for(start, end, planner_cfg) if horizon is None else float(horizon)
     return PlanRequest(start=start, end=end, horizon=T, v_platform=v_air, t0=float(t))
@@ -212,6 +233,40 @@ def level_carry(cfg: LandingConfig, v_air: float, feet_B=None, held: float = 0.0
     return dv * 0.5 * cfg.level_ramp_s + dv * T - a_d * dx_per
 
 
+def level_carry_P(cfg: LandingConfig, a_d_P, feet_B=None) -> np.ndarray:
+    """(2,) [m] how far ahead along and across the track (P's x, y) the level-off's lead
+    carries the vehicle by the contact when it holds the horizontal force ``a_d_P`` (2,)
+    [m/s^2] (along, across: the drag on the air speed, the PID's integral and, across, the
+    deck's centripetal acceleration; see :func:`level_carry`, whose sums this is, per axis):
+    the vehicle leans along ``a_d_P`` (pitch and roll), so that levelling lifts its lowest
+    foot by the combined lean and the level-off lasts ``T = level_lead_s + lift / v_c``; each
+    axis carries ``a (dv_per (R/2 + T) - dx_per)`` (:func:`_level_off_loss`)."""
+    pc = cfg.position
+    a = np.asarray(a_d_P, dtype=float).reshape(2)
+    lift = 0.0
+    if feet_B is not None:
+        feet = np.asarray(feet_B, dtype=float).reshape(-1, 3)
+        up = np.array([-a[0], -a[1], pc.g]) / math.sqrt(a[0] ** 2 + a[1] ** 2 + pc.g ** 2)
+        lift = _lowest_foot_z(feet) - _lowest_foot_z(feet, up)   # leaning into the force lowers those feet
+    v_c = cfg.final_descent_speed if cfg.end_descending else cfg.contact_descent_mps
+    T = cfg.level_lead_s + max(0.0, lift) / v_c
+    dv_per, dx_per = _level_off_loss(T, cfg.attitude_tau_s)
+    return a * (dv_per * (0.5 * cfg.level_ramp_s + T) - dx_per)
+
+
+def held_force_P(cfg: LandingConfig, target: TargetState, wind_W=None, integral_W=None) -> np.ndarray:
+    """(2,) [m/s^2] the horizontal force (along, across the track) a vehicle moving with the
+    deck holds and loses once level (:func:`level_carry_P`): the drag model on its air speed
+    (the deck's velocity less the wind estimate ``wind_W``), the PID's integral
+    ``integral_W`` (3,) and, across, the deck's centripetal acceleration ``v omega``."""
+    ex, ey = target.e_x[:2], target.e_y[:2]
+    w = np.zeros(2) if wind_W is None else np.asarray(wind_W, dtype=float)[:2]
+    u = np.array([float(target.v) - float(w @ ex), -float(w @ ey)])
+    held = np.zeros(2) if integral_W is None else np.asarray(integral_W, dtype=float)[:2]
+    a = cfg.position.drag_gain_xy(u[0], u[1]) * u + np.array([held @ ex, held @ ey])
+    return a + np.array([0.0, float(target.v) * float(target.omega)])
+
+
 def _level_off_loss(T: float, tau: float) -> tuple[float, float]:
     """([s], [s^2]) per unit of the drag held [m/s^2]: the velocity and the position a vehicle
     loses against the deck over a level-off of ``T`` [s] while its attitude follows the level
@@ -219,6 +274,25 @@ def _level_off_loss(T: float, tau: float) -> tuple[float, float]:
     + tau^2 (1 - e^(-T/tau))``."""
     e = -math.expm1(-T / tau)
     return T - tau * e, 0.5 * T * T - tau * T + tau * tau * e
+
+
+def _pd_error(e0: float, ev: float, s, kp: float, kd: float) -> np.ndarray:
+    """[m] the error ``e(s)`` of ``e'' + kd e' + kp e = 0`` (a PD loop's, the plant's lags
+    and the integral neglected) from ``e(0) = e0`` [m], ``e'(0) = ev`` [m/s] at the times
+    ``s`` [s] (array): a speed error does not persist, the loop takes it out (kp 3, kd 3:
+    wn 1.7 rad/s, damping 0.87; 0.6 s on, a speed error has moved the vehicle 0.24 s of it,
+    against 0.6 s held)."""
+    s = np.asarray(s, dtype=float)
+    wn = math.sqrt(max(kp, 1e-12))
+    zeta = kd / (2.0 * wn)
+    decay = np.exp(-zeta * wn * s)
+    if abs(zeta - 1.0) < 1e-6:
+        return decay * (e0 + (ev + wn * e0) * s)
+    if zeta < 1.0:
+        wd = wn * math.sqrt(1.0 - zeta * zeta)
+        return decay * (e0 * np.cos(wd * s) + (ev + zeta * wn * e0) / wd * np.sin(wd * s))
+    r = wn * math.sqrt(zeta * zeta - 1.0)
+    return decay * (e0 * np.cosh(r * s) + (ev + zeta * wn * e0) / r * np.sinh(r * s))
 
 
 def _lowest_foot_z(feet_B: np.ndarray, up_B=None) -> float:
@@ -229,15 +303,22 @@ def _lowest_foot_z(feet_B: np.ndarray, up_B=None) -> float:
 
 
 def landing_reference(plan: Plan, t: float, target: TargetState,
-                      cfg: LandingConfig = LandingConfig()) -> LandingReference:
-    """Reference in W at time ``t`` [s] from ``plan`` and the current ``target`` (module doc)."""
+                      cfg: LandingConfig = LandingConfig(), lead_P=None) -> LandingReference:
+    """Reference in W at time ``t`` [s] from ``plan`` and the current ``target`` (module doc).
+    ``lead_P``: (position, velocity, acceleration) (3,) each [m, m/s, m/s^2] added to the
+    plan's relative motion in the target's axes (forward, left, up) before it is carried
+    into W, so that a lead across a turning deck gets its rotating-frame terms (on a 30 m
+    circle at 10 m/s a 0.5 m/s lead's Coriolis term is 0.33 m/s^2)."""
     s = plan_sample(plan, t)
     phase = "plan"
     if t >= plan.t_end:
         phase = "final"
         dz = cfg.final_descent_speed * (t - plan.t_end)
         s = PlanSample(s.x, 0.0, s.z - dz, -cfg.final_descent_speed, s.a_z, s.theta, 0.0, 0.0)
-    p, v, a = target.carried_W((s.x, 0.0, s.z), (s.xdot, 0.0, s.zdot), (s.xddot, 0.0, s.zddot))
+    r, vr, ar = np.array([s.x, 0.0, s.z]), np.array([s.xdot, 0.0, s.zdot]), np.array([s.xddot, 0.0, s.zddot])
+    if lead_P is not None:
+        r, vr, ar = (x + np.asarray(d, dtype=float) for x, d in zip((r, vr, ar), lead_P))
+    p, v, a = target.carried_W(r, vr, ar)
     return LandingReference(p, v, a, s, phase)
 
 
@@ -259,7 +340,8 @@ class LandingController:
         self.feet_B = (np.array([[0.0, 0.0, -self.gear_height]]) if feet_B is None
                        else np.asarray(feet_B, dtype=float).reshape(-1, 3))
         self._levelled = False   # this attempt's level-off has begun (latched)
-        self._lead = None   # (start time [s], speed along the path [m/s]) of the level-off's lead (latched)
+        self._lead = None   # (start time [s], speed along, across the path [m/s]) of the level-off's lead (latched)
+        self._aim = None    # (first update's time [s], latched across aim [m] or None) with level_across
         self._applied = (np.zeros(3), np.zeros(3))   # the lead (position, velocity) of the last update
         self._pc = PositionController(cfg.position)
         if integral_accel is not None:   # the tracker's held-off disturbance (wind): a bumpless hand-over
@@ -297,9 +379,18 @@ class LandingController:
         level = self._levelled
         self._applied = (np.zeros(3), np.zeros(3))
         if self.cfg.level_compensate and not level and self.cfg.level_lead_s > 0.0:
-            dp, dv, da = self.level_lead(t, p_W, v_W, target, R_WB, wind_W, contact_s=contact_s)
-            ref = LandingReference(ref.p_W + dp, ref.v_W + dv, ref.a_ff_W + da, ref.sample, ref.phase)
-            self._applied = (dp, dv)
+            if self.cfg.level_across:   # in the path's axes, carried with the deck's turn
+                dp, dv, da = self.lead_P(t, p_W, v_W, target, R_WB, wind_W, contact_s=contact_s)
+                if self.cfg.level_aim:
+                    ap, av = self.aim_across(t, target, wind_W)
+                    dp, dv = dp + ap, dv + av
+                led = landing_reference(self.plan, t, target, self.cfg, lead_P=(dp, dv, da))
+                self._applied = (led.p_W - ref.p_W, led.v_W - ref.v_W)
+                ref = led
+            else:
+                dp, dv, da = self.level_lead(t, p_W, v_W, target, R_WB, wind_W, contact_s=contact_s)
+                ref = LandingReference(ref.p_W + dp, ref.v_W + dv, ref.a_ff_W + da, ref.sample, ref.phase)
+                self._applied = (dp, dv)
         max_tilt = math.radians(self.cfg.level_tilt_deg if level else self.cfg.max_tilt_deg)
         cmd, _ = self._pc.update(dt, p_W, v_W, ref.p_W, ref.v_W, ref.a_ff_W, yaw=target.theta, max_tilt=max_tilt,
                                  wind_W=wind_W)
@@ -323,14 +414,48 @@ class LandingController:
                                    self.contact_in(p_W, v_W, target, R_WB, t))
         u = np.asarray(v_W, dtype=float)[:2] - (0.0 if wind_W is None else np.asarray(wind_W, dtype=float)[:2])
         a_d = pc.drag_gain_xy(u[0], u[1]) * u + self._pc.integral_accel()[:2]
+        if cfg.level_across:   # the deck turns away from a level vehicle: its centripetal acceleration
+            a_d = a_d + float(target.v) * float(target.omega) * target.e_y[:2]
         return a_d * _level_off_loss(T, cfg.attitude_tau_s)[0]
+
+    def aim_across(self, t: float, target: TargetState, wind_W=None) -> tuple[np.ndarray, np.ndarray]:
+        """(position, velocity) (3,) each in the target's axes (forward, left, up): with
+        ``level_across``, the reference moved across the path against what the level-off's
+        lead will carry the vehicle across (:func:`level_carry_P` on :func:`held_force_P`: the
+        drag across, the PID's integral and the deck's centripetal acceleration; on a 30 m
+        circle at 10 m/s the lead carries it 25 cm inwards, so the reference aims 25 cm
+        outside), so the contact is at the tag: the plan (x-z) has no lateral end to move.
+        Blended in linearly over ``level_ramp_s`` from this controller's first update (a jump
+        would kick the PID); followed from the estimate until the lead latches
+        (:meth:`lead_P`), then held."""
+        if self._aim is None:
+            self._aim = (float(t), None)
+        t0, c = self._aim
+        if c is None:
+            a = held_force_P(self.cfg, target, wind_W, self._pc.integral_accel())
+            c = float(level_carry_P(self.cfg, a, self.feet_B)[1])
+            if self._lead is not None:
+                self._aim = (t0, c)
+        R = self.cfg.level_ramp_s
+        w = min(1.0, max(0.0, float(t) - t0) / R)
+        rate = 1.0 / R if w < 1.0 else 0.0
+        return np.array([0.0, -c * w, 0.0]), np.array([0.0, -c * rate, 0.0])
 
     def level_lead(self, t: float, p_W, v_W, target: TargetState, R_WB=None, wind_W=None,
                    contact_s: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(position, velocity, acceleration) (3,) each [m, m/s, m/s^2] in W that the reference
-        leads by before the level-off, so that the vehicle meets it with the speed it will lose
-        (:meth:`level_loss`) in hand and touches down at the deck's speed. Once the level-off is
-        predicted within ``level_ramp_s`` (R), the loss's component along the path ``dv`` is
+        """(position, velocity, acceleration) (3,) each in W: :meth:`lead_P` turned into W by the
+        target's axes (without the rotating frame's terms, which :func:`landing_reference`
+        adds with ``level_across``)."""
+        axes = np.column_stack([target.e_x, target.e_y, [0.0, 0.0, 1.0]])
+        dp, dv, da = self.lead_P(t, p_W, v_W, target, R_WB, wind_W, contact_s)
+        return axes @ dp, axes @ dv, axes @ da
+
+    def lead_P(self, t: float, p_W, v_W, target: TargetState, R_WB=None, wind_W=None,
+               contact_s: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(position, velocity, acceleration) (3,) each [m, m/s, m/s^2] in the target's axes
+        (forward, left, up) that the reference leads by before the level-off, so that the
+        vehicle meets it with the speed it will lose (:meth:`level_loss`) in hand and touches
+        down at the deck's speed. Once the level-off is predicted within ``level_ramp_s`` (R), the loss's component along the path ``dv`` is
         latched (its axis turns with the deck) and gained at a constant rate: ``s`` seconds
         after that the lead is ``dv s^2 / (2 R)``, ``dv s / R`` and ``dv / R``; then held
         (``dv (s - R/2)``, ``dv``, 0) while the level-off has not come, for at most another R,
@@ -340,7 +465,9 @@ class LandingController:
         back: measured), and bounded when the level-off comes late. The lead and the surplus
         carry the vehicle ahead, which the plan's end takes back (:func:`level_carry`). Across
         the path (a crosswind's drag: 0.1-0.15 m/s in 5 m/s of it) the loss is left to the
-        PID: led without an aim there, the touchdowns moved 8 cm upwind (measured).
+        PID unless ``level_across`` (then led across too, with the deck's centripetal
+        acceleration, and aimed by :meth:`aim_across`): led without an aim there, the
+        touchdowns moved 8 cm upwind (measured).
         ``contact_s``: :meth:`contact_in` at these arguments when the caller has it."""
         zero = np.zeros(3)
         if self._lead is None:
@@ -349,9 +476,10 @@ class LandingController:
             if contact_s - self.cfg.level_lead_s > self.cfg.level_ramp_s:
                 return zero, zero, zero
             loss = self.level_loss(p_W, v_W, target, R_WB, wind_W, t)
-            self._lead = (float(t), float(loss @ target.e_x[:2]))
-        t0, along = self._lead
-        dv = along * target.e_x   # latched along the path: turns with the deck
+            across = float(loss @ target.e_y[:2]) if self.cfg.level_across else 0.0
+            self._lead = (float(t), float(loss @ target.e_x[:2]), across)
+        t0, along, across = self._lead
+        dv = np.array([along, across, 0.0])   # latched in the path's axes: turns with the deck
         R = self.cfg.level_ramp_s
         u = max(0.0, float(t) - t0) / R
         if u <= 1.0:     # gaining the speed
@@ -396,22 +524,30 @@ class LandingController:
         up = None if R_WB is None else np.asarray(R_WB, dtype=float)[2]
         h = float(p_W[2]) - float(target.p_W[2]) + _lowest_foot_z(self.feet_B, up)
         if self.cfg.contact_prediction == "plan" and t is not None:
-            tc = self._plan_contact_in(float(t), h, float(v_W[2]) - float(target.v_W[2]))
+            tc = self._plan_contact_in(float(t), h, float(v_W[2]) - float(target.v_W[2]),
+                                       float(p_W[2]) - float(target.p_W[2]))
             if tc is not None:
                 return tc
         return h / self._descent(v_W, target)
 
-    def _plan_contact_in(self, t: float, h: float, vz: float) -> float | None:
+    def _plan_contact_in(self, t: float, h: float, vz: float, z_now: float | None = None) -> float | None:
         """[s] when a foot ``h`` [m] above the deck now, descending at ``vz`` [m/s] (up
         positive, relative to the deck), reaches it along the plan's reference from ``t`` on
-        with the speed error held (None: not within 3 s)."""
+        with the speed error held, or (``contact_error = "pid"``, with the body's height
+        above the tag ``z_now`` [m]) with the error from the reference decaying as the
+        position PID's closed loop does (:func:`_pd_error`) (None: not within 3 s)."""
         plan, step = self.plan, 0.01
         ts = t + np.arange(0.0, 3.0, step)
         after = ts >= plan.t_end
         z = np.where(after, float(plan.z[-1]) - self.cfg.final_descent_speed * (ts - plan.t_end),
                      np.interp(ts, plan.t, plan.z))
         zdot_ref = -self.cfg.final_descent_speed if after[0] else float(np.interp(t, plan.t, plan.zdot))
-        foot = h + (z - z[0]) + (vz - zdot_ref) * (ts - t)
+        if self.cfg.contact_error == "pid" and z_now is not None:
+            e0 = float(z_now) - float(z[0])
+            gains = self._pc.cfg.z
+            foot = h - e0 + (z - z[0]) + _pd_error(e0, vz - zdot_ref, ts - t, gains.kp, gains.kd)
+        else:
+            foot = h + (z - z[0]) + (vz - zdot_ref) * (ts - t)
         below = np.flatnonzero(foot <= 0.0)
         if below.size == 0:
             return None

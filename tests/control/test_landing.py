@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from alight.control.landing import LandingConfig, LandingController, landing_request
+from alight.control.landing import LandingConfig, LandingController, landing_reference, landing_request
 from alight.control.pid import TargetState
 from alight.control.planner import Planner, PlannerConfig
 
@@ -199,10 +199,12 @@ def test_the_plan_predicts_the_contact_through_its_flare():
 
 
 def test_a_vehicle_descending_faster_than_its_plan_is_predicted_to_touch_sooner(plan_14):
-    # the vertical speed error from the reference is held: 0.3 m/s faster than the plan
-    # brings the contact forward (a late level-off touched down leaning 7-8 deg and tipped)
+    # the vertical speed error from the reference held (contact_error "hold", the default
+    # before 2026-12-24): 0.3 m/s faster than the plan brings the contact forward (a late
+    # level-off touched down leaning 7-8 deg and tipped); the PID's error model ("pid", the
+    # default) brings it forward too, by less (the loop takes the error out)
     from alight.control.planner import plan_sample
-    ctl = LandingController(plan_14, LandingConfig(contact_prediction="plan"), gear_height=0.2)
+    ctl = LandingController(plan_14, LandingConfig(contact_prediction="plan", contact_error="hold"), gear_height=0.2)
     target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
     t = plan_14.t_end - 0.8
     s = plan_sample(plan_14, t)
@@ -212,6 +214,49 @@ def test_a_vehicle_descending_faster_than_its_plan_is_predicted_to_touch_sooner(
     assert faster < on_plan - 0.05
     # and no later than at the faster speed held with the plan's flare added: between the two
     assert faster > (s.z - 0.2) / (0.3 - s.zdot) - 1e-9
+    pid = LandingController(plan_14, LandingConfig(contact_prediction="plan"), gear_height=0.2)
+    assert pid.contact_in(p, np.array([14.0, 0.0, s.zdot]), target, t=t) == pytest.approx(on_plan, abs=1e-9)
+    assert faster < pid.contact_in(p, np.array([14.0, 0.0, s.zdot - 0.3]), target, t=t) < on_plan - 0.02
+
+
+def test_with_the_pid_error_model_a_speed_error_is_predicted_to_decay_as_the_loop_takes_it_out(plan_14):
+    # contact_error "pid": the error from the reference follows e'' + kd e' + kp e = 0 (the
+    # landing z gains, kp 3, kd 3), so 0.2 m/s too fast and 3 cm low, 1.2 s before the plan's
+    # end (0.8 s before the contact), touches when the reference plus that error reaches the
+    # deck, integrated here step by step; held, the speed error brings it 0.12 s sooner
+    from alight.control.landing import _pd_error
+    from alight.control.planner import plan_sample
+    cfg = LandingConfig(contact_prediction="plan", contact_error="pid")
+    kp, kd = cfg.position.z.kp, cfg.position.z.kd
+    assert (kp, kd) == (3.0, 3.0)
+    s_ = np.linspace(0.0, 3.0, 30001)
+    e = _pd_error(0.03, -0.2, s_, kp, kd)
+    de, dde = np.gradient(e, s_), np.gradient(np.gradient(e, s_), s_)
+    assert e[0] == 0.03 and de[0] == pytest.approx(-0.2, abs=1e-4)
+    np.testing.assert_allclose(dde[5:-5] + kd * de[5:-5] + kp * e[5:-5], 0.0, atol=1e-5)
+    for zeta_kd in (2.0 * math.sqrt(3.0), 5.0):                    # critically and over-damped too
+        ez = _pd_error(0.03, -0.2, s_, 3.0, zeta_kd)
+        dz, ddz = np.gradient(ez, s_), np.gradient(np.gradient(ez, s_), s_)
+        np.testing.assert_allclose(ddz[5:-5] + zeta_kd * dz[5:-5] + 3.0 * ez[5:-5], 0.0, atol=1e-5)
+    target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
+    t = plan_14.t_end - 1.2
+    ref = plan_sample(plan_14, t)
+    p, v = np.array([0.0, 0.0, 0.5 + ref.z - 0.03]), np.array([14.0, 0.0, ref.zdot - 0.2])
+    ts = t + np.arange(0.0, 2.0, 0.001)
+    z_ref = np.array([plan_sample(plan_14, x).z if x < plan_14.t_end
+                      else plan_14.z[-1] - cfg.final_descent_speed * (x - plan_14.t_end) for x in ts])
+    ee, de_ = -0.03, -0.2                                          # the loop's error, stepped
+    foot = []
+    for _ in ts:
+        foot.append(ee)
+        de_ += (-kp * ee - kd * de_) * 0.001
+        ee += de_ * 0.001
+    t_touch = ts[np.argmax(z_ref + np.array(foot) <= 0.2)] - t
+    pid = LandingController(plan_14, cfg, gear_height=0.2).contact_in(p, v, target, t=t)
+    held = LandingController(plan_14, LandingConfig(contact_prediction="plan", contact_error="hold"),
+                             gear_height=0.2).contact_in(p, v, target, t=t)
+    assert pid == pytest.approx(t_touch, abs=0.005)                # 0.81 s
+    assert held < pid - 0.1                                        # 0.69 s
 
 
 def test_the_plan_ends_behind_the_tag_by_what_the_lead_carries():
@@ -259,6 +304,117 @@ def test_the_plan_ends_behind_the_tag_by_what_the_lead_carries():
     assert level_carry(desc, 15.0, feet) == pytest.approx(want6, rel=1e-9) and want6 < want
     req = landing_request(*args, desc, PlannerConfig(), wind_W=[-5.0, 0.0, 0.0], feet_B=feet)
     np.testing.assert_allclose(req.end, [-want6, 0.0, 0.3, -0.6], atol=1e-12)
+
+
+def _carry_per(T: float, R: float = 0.5, tau: float = 0.1) -> float:
+    """[s^2] the carry per unit of held force over a level-off of T after a ramp of R
+    (test_the_plan_ends_behind_the_tag_by_what_the_lead_carries's formula)."""
+    e = -math.expm1(-T / tau)
+    return (T - tau * e) * (0.5 * R + T) - (0.5 * T * T - tau * T + tau * tau * e)
+
+
+def test_the_carry_along_and_across_comes_from_the_force_held_and_the_lean_it_takes():
+    from alight.control.landing import held_force_P, level_carry, level_carry_P
+    from alight.scenes.contact import TouchdownConfig, feet_B
+    cfg = LandingConfig(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5)
+    feet = feet_B(TouchdownConfig())
+    # along only it is level_carry's (15 m/s of air: 3.885 m/s^2, pitched 21.6 deg)
+    a_d = (0.13 + 0.0086 * 15.0) * 15.0
+    got = level_carry_P(cfg, (a_d, 0.0), feet)
+    assert got[0] == pytest.approx(level_carry(cfg, 15.0, feet), rel=1e-12) and got[1] == 0.0
+    # across only: a 30 m circle at 10 m/s, v omega = 3.33 m/s^2, rolls the vehicle 18.8 deg
+    # towards the centre; levelling lifts the inner feet (0.19 m aside, 0.2 m down)
+    a_c = 10.0 * 10.0 / 30.0
+    phi = math.atan2(a_c, 9.81)
+    T = 0.15 + (0.19 * math.sin(phi) + 0.2 * math.cos(phi) - 0.2) / 0.5
+    got = level_carry_P(cfg, (0.0, a_c), feet)
+    assert got[0] == 0.0 and got[1] == pytest.approx(a_c * _carry_per(T), rel=1e-9)
+    assert 0.12 < got[1] < 0.22
+    # both: one lean into the sum, which lifts a corner foot more than either alone
+    both = level_carry_P(cfg, (a_d, a_c), feet)
+    assert both[0] > level_carry_P(cfg, (a_d, 0.0), feet)[0] and both[1] > got[1]
+    # the force held: on a 30 m circle at 10 m/s, in still air, the drag along and the
+    # deck's centripetal acceleration across; a 5 m/s crosswind from the right adds its
+    # drag across (air speed (10, -5) m/s), the PID's integral its own part
+    circle = TargetState((0.0, 0.0, 0.5), 0.0, 10.0, omega=1.0 / 3.0)
+    np.testing.assert_allclose(held_force_P(cfg, circle), [(0.13 + 0.0086 * 10.0) * 10.0, a_c], rtol=1e-12)
+    k = 0.13 + 0.0086 * math.hypot(10.0, 5.0)
+    got = held_force_P(cfg, circle, wind_W=[0.0, 5.0, 0.0], integral_W=[0.2, -0.1, 0.0])
+    np.testing.assert_allclose(got, [k * 10.0 + 0.2, -k * 5.0 + a_c - 0.1], rtol=1e-12)
+    north = TargetState((0.0, 0.0, 0.5), math.pi / 2, 10.0, omega=1.0 / 3.0)   # in the path's axes
+    np.testing.assert_allclose(held_force_P(cfg, north, wind_W=[-5.0, 0.0, 0.0], integral_W=[0.1, 0.2, 0.0]),
+                               [k * 10.0 + 0.2, -k * 5.0 + a_c - 0.1], rtol=1e-12)
+
+
+def test_across_a_turning_deck_the_lead_includes_its_turn_and_the_reference_aims_outside(plan_14):
+    # a 30 m circle at 10 m/s in still air, the gear a single foot below (no lift): the
+    # level-off lasts level_lead_s and loses the drag along and v omega across
+    cfg = LandingConfig(level_lead_s=0.15, level_compensate=True, level_ramp_s=0.5, contact_prediction="descent",
+                        level_across=True)
+    w = 1.0 / 3.0
+    target = TargetState((0.0, 0.0, 0.5), 0.0, 10.0, omega=w)
+    v = np.array([10.0, 0.0, -0.5])
+    per = 0.15 + 0.1 * math.expm1(-1.5)
+    along = (0.13 + 0.0086 * 10.0) * 10.0
+    ctl = LandingController(plan_14, cfg, gear_height=0.2)
+    np.testing.assert_allclose(ctl.level_loss(np.array([0.0, 0.0, 0.9]), v, target), [along * per, 10.0 * w * per],
+                               rtol=1e-9)
+    off = LandingController(plan_14, dataclasses.replace(cfg, level_across=False), gear_height=0.2)
+    np.testing.assert_allclose(off.level_loss(np.array([0.0, 0.0, 0.9]), v, target), [along * per, 0.0], atol=1e-12)
+    # latched in the path's axes: after the ramp (0.5 s) the lead's velocity is the loss,
+    # along and across; without level_across the across part is left to the PID
+    p0 = np.array([0.0, 0.0, 0.7 + 0.3])                 # contact in 0.6 s: the ramp begins
+    ctl.lead_P(1.0, p0, v, target)
+    np.testing.assert_allclose(ctl.lead_P(1.5, p0, v, target)[1], [along * per, 10.0 * w * per, 0.0], rtol=1e-9)
+    off.lead_P(1.0, p0, v, target)
+    np.testing.assert_allclose(off.lead_P(1.5, p0, v, target)[1], [along * per, 0.0, 0.0], atol=1e-12)
+    # the reference carries a lead in P with the turn's terms: a point moving across at u
+    # has the Coriolis acceleration 2 omega x u, one held outside the centripetal -omega^2 r
+    u, r = np.array([0.0, 0.4, 0.0]), np.array([0.0, -0.2, 0.0])
+    plain = landing_reference(plan_14, 1.0, target, cfg)
+    led = landing_reference(plan_14, 1.0, target, cfg, lead_P=(r, u, np.zeros(3)))
+    np.testing.assert_allclose(led.p_W - plain.p_W, r, atol=1e-12)
+    np.testing.assert_allclose(led.v_W - plain.v_W, u + w * np.array([-r[1], r[0], 0.0]), atol=1e-12)
+    np.testing.assert_allclose(led.a_ff_W - plain.a_ff_W, -w * w * r + 2.0 * w * np.array([-u[1], u[0], 0.0]),
+                               atol=1e-12)
+
+
+def test_the_reference_aims_outside_the_turn_by_what_the_lead_carries_inwards(plan_14):
+    # from the first update the reference moves outwards by the across carry, blended in
+    # over level_ramp_s; it follows the estimate until the lead latches, then holds
+    from alight.control.landing import held_force_P, level_carry_P
+    from alight.scenes.contact import TouchdownConfig, feet_B
+    cfg = LandingConfig(level_lead_s=0.15, level_compensate=True, level_ramp_s=0.5, contact_prediction="descent",
+                        level_across=True)
+    feet = feet_B(TouchdownConfig())
+    ctl = LandingController(plan_14, cfg, gear_height=0.2, feet_B=feet)
+    plain = LandingController(plan_14, dataclasses.replace(cfg, level_compensate=False), gear_height=0.2,
+                              feet_B=feet)
+    v = np.array([10.0, 0.0, -0.5])
+
+    def at(k, omega, height):
+        t = 0.02 * k
+        tgt = TargetState((10.0 * t, 0.0, 0.5), 0.0, 10.0, omega=omega)
+        p = np.array([10.0 * t, 0.0, 0.5 + 0.2 + height])
+        held = ctl.integral_accel()          # the PID's integral the aim sees (it integrates the error)
+        c = float(level_carry_P(cfg, held_force_P(cfg, tgt, None, held), feet)[1])
+        d = ctl.update(t, 0.02, p, v, tgt)[1].p_W - plain.update(t, 0.02, p, v, tgt)[1].p_W
+        return d[1], c
+
+    d, c = at(0, 1.0 / 3.0, 2.0)
+    assert d == pytest.approx(0.0, abs=1e-12) and 0.2 < c < 0.4    # blended from nothing
+    d, c = at(10, 1.0 / 3.0, 2.0)
+    assert d == pytest.approx(-0.4 * c, rel=1e-9)                 # 0.2 s of the 0.5 s blend
+    d, c = at(30, 1.0 / 3.0, 2.0)
+    assert d == pytest.approx(-c, rel=1e-9)                       # all of it, 2 m above the deck
+    d, c2 = at(31, 0.2, 2.0)
+    assert d == pytest.approx(-c2, rel=1e-9) and c2 < 0.7 * c     # follows the estimate
+    _, c_latch = at(32, 0.2, 0.3)                                 # contact within 0.5 + 0.15 s: latched
+    assert ctl._lead is not None
+    d, c3 = at(33, 0.4, 0.29)
+    lead_y = ctl.lead_P(0.02 * 33, None, v, None)[0][1]
+    assert lead_y > 0.0 and c3 > 1.5 * c_latch
+    assert d == pytest.approx(-c_latch + lead_y, abs=1e-12)       # the aim held, the lead on top
 
 
 def test_a_re_plan_starts_from_the_state_less_the_lead(plan_14):

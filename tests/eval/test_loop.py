@@ -292,6 +292,15 @@ def test_a_circle_platform_landing_in_the_geometric_loop_lands():
     # the platform turned through a good part of the circle meanwhile
     heading = np.unwrap([r.target_theta for r in res.rows])
     assert heading[-1] - heading[0] == pytest.approx(10.0 / 30.0 * res.t_end, rel=0.01)
+    # the level-off led across the turn (landing.level_across, the deck's v omega = 3.3 m/s^2
+    # counted in what it loses): the contact comes 0.26 m/s across the deck (measured), led
+    # along the track only 0.66 m/s outwards, most of the gear's 1 m/s limit
+    def across(r):
+        th = r.rows[-1].target_theta
+        return float(np.asarray(r.touchdown.v_rel_W)[:2] @ [-math.sin(th), math.cos(th)])
+
+    along_only = ClosedLoop(replace_path(cfg, "landing.level_across", False)).run()
+    assert abs(across(res)) < 0.4 and across(along_only) < -0.5
 
 
 def _circle_30m_10mps():
@@ -594,12 +603,14 @@ def test_the_nested_pad_keeps_the_target_in_view_through_stop_and_go_braking():
     # one go-around at seed 2), so the nested pad's margin is shown on the lagging filter, and
     # with the planner's hover input cost (the default before 2026-12-24), whose along-track
     # surges added to the overshoot: with the thrust-vector cost the single tag stays in view
-    # and lands this seed on its first attempt (measured).
+    # and lands this seed on its first attempt (measured). The level-off as it was then (led
+    # along the track only, the contact predicted with the speed error held) is pinned too.
     from alight.config import replace_path
 
     cfg = dataclasses.replace(load_scenario("default"), camera_mode="geometric", seed=3, max_time_s=20.0)
     for key, value in (("scenario.platform.motion.profile", "stop-and-go"), ("scenario.platform.motion.speed", 10.0),
-                       ("acceleration.kinematic_order", 2), ("planner.input_cost", "hover")):
+                       ("acceleration.kinematic_order", 2), ("planner.input_cost", "hover"),
+                       ("landing.level_across", False), ("landing.contact_error", "hold")):
         cfg = replace_path(cfg, key, value)
     single = ClosedLoop(cfg).run()
     nested = ClosedLoop(replace_path(cfg, "scenario.tag.pad", "tagCustom48h12-2level")).run()
