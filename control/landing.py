@@ -13,7 +13,7 @@ turn with the heading at the yaw rate omega (:meth:`~alight.control.pid.TargetSt
     a_ff  = xddot e_x + zddot e_z + a_tag + (2 omega xdot) e_y - (omega^2 x) e_x
 
 with ``a_tag`` the target's forward and centripetal ``v omega e_y`` acceleration. Before
-the level-off (:meth:`LandingController.level_lead`) the reference also leads by the
+the level-off (:meth:`LandingController.lead_P`) the reference also leads by the
 speed the level-off will lose to the drag, and the plan then ends behind the tag by what
 that lead carries the vehicle ahead (:func:`level_carry`), not at the tag centre; with
 ``level_across`` (the default) the lead goes across the path too, counting the deck's
@@ -113,10 +113,12 @@ class LandingConfig:
                                         "flares at its end unless end_descending (since 2026-12-24), or the lowest foot's height over the descent speed now (before: traced in a "
                                         "headwind it levelled 0.41 s before the contact instead of 0.15 s and lost "
                                         "the pace of 0.4 s of unopposed drag)")
-    contact_error: str = param("pid", choices=("hold", "pid"),
+    contact_error: str = param("split", choices=("hold", "pid", "split"),
                                doc="with contact_prediction 'plan': the vehicle's vertical error from the "
                                    "reference in the prediction: its speed error held ('hold'), or taken out as "
-                                   "the position PID's closed loop does (kp, kd of position.z: 'pid'); held, a "
+                                   "the position PID's closed loop does (kp, kd of position.z: 'pid'), or 'pid' "
+                                   "for the lead's latch and 'hold' for the level-off's start ('split': a "
+                                   "vehicle descending faster than its plan never levels late); held, a "
                                    "vehicle 0.2 m/s faster than its plan 0.6 s out was predicted to touch 0.3 s "
                                    "early, and the lead latched then was held that much longer (measured on the "
                                    "circle)")
@@ -133,7 +135,8 @@ class LandingConfig:
                                 doc="[s] the lead's speed is gained over this long before the level-off (chosen)")
     level_aim: bool = param(True, doc="with level_compensate: the plan ends behind the tag by what the lead will "
                                       "carry the vehicle ahead (:func:`level_carry`), so the contact is at the "
-                                      "tag, not ahead of it")
+                                      "tag, not ahead of it; with level_across the reference also aims across "
+                                      "(:meth:`LandingController.aim_across`)")
     level_across: bool = param(True, doc="with level_compensate: the level-off's loss is led across the path "
                                           "too, and the deck's centripetal acceleration (v omega, which the "
                                           "reference feeds forward and the level vehicle no longer follows) "
@@ -219,18 +222,8 @@ def level_carry(cfg: LandingConfig, v_air: float, feet_B=None, held: float = 0.0
     ``dv R / 2`` during the gain and ``dv T`` less the position lost while it is lost (20 cm
     in 15 m/s of air, 18 cm at 14 m/s, with the speed preset's 0.6 m/s contact descent; 23 and 20 cm
     with the default end's assumed 0.5)."""
-    pc = cfg.position
-    a_d = pc.drag_gain_xy(v_air, 0.0) * v_air + float(held)
-    lift = 0.0
-    if feet_B is not None:
-        feet = np.asarray(feet_B, dtype=float).reshape(-1, 3)
-        th = math.atan2(a_d, pc.g)   # nose down into the drag: the front feet go lower
-        lift = _lowest_foot_z(feet) - _lowest_foot_z(feet, (-math.sin(th), 0.0, math.cos(th)))
-    v_c = cfg.final_descent_speed if cfg.end_descending else cfg.contact_descent_mps
-    T = cfg.level_lead_s + max(0.0, lift) / v_c
-    dv_per, dx_per = _level_off_loss(T, cfg.attitude_tau_s)
-    dv = a_d * dv_per
-    return dv * 0.5 * cfg.level_ramp_s + dv * T - a_d * dx_per
+    a_d = cfg.position.drag_gain_xy(v_air, 0.0) * v_air + float(held)
+    return float(level_carry_P(cfg, (a_d, 0.0), feet_B)[0])   # nose down into the drag: the front feet lower
 
 
 def level_carry_P(cfg: LandingConfig, a_d_P, feet_B=None) -> np.ndarray:
@@ -280,7 +273,7 @@ def _pd_error(e0: float, ev: float, s, kp: float, kd: float) -> np.ndarray:
     """[m] the error ``e(s)`` of ``e'' + kd e' + kp e = 0`` (a PD loop's, the plant's lags
     and the integral neglected) from ``e(0) = e0`` [m], ``e'(0) = ev`` [m/s] at the times
     ``s`` [s] (array): a speed error does not persist, the loop takes it out (kp 3, kd 3:
-    wn 1.7 rad/s, damping 0.87; 0.6 s on, a speed error has moved the vehicle 0.24 s of it,
+    wn 1.7 rad/s, damping 0.87; 0.6 s on, a speed error has moved the vehicle 0.23 s of it,
     against 0.6 s held)."""
     s = np.asarray(s, dtype=float)
     wn = math.sqrt(max(kp, 1e-12))
@@ -353,7 +346,8 @@ class LandingController:
 
     def unled(self, p_W, v_W) -> tuple[np.ndarray, np.ndarray]:
         """(position, velocity) (3,) each in W less the level-off's lead the last update applied
-        (:meth:`level_lead`): where a re-plan must start from, so that the plan plus the lead
+        (:meth:`lead_P`, with the aim across and the turning frame's terms; :meth:`level_lead`
+        with ``level_across`` off): where a re-plan must start from, so that the plan plus the lead
         stays where the plan alone was (a re-plan from the led state planned the lead's surplus
         away, and the lead was added on top again: measured, the lead was lost)."""
         dp, dv = self._applied
@@ -371,11 +365,15 @@ class LandingController:
         """One step; ``R_WB`` (3, 3): the attitude the navigation reports (for the level-off's
         lowest foot; None: the feet straight below); ``wind_W`` (3,): the wind estimate the
         drag is compensated with (None: still air). The reference returned, and the error
-        against it, include the level-off's lead (:meth:`level_lead`) while it is applied."""
+        against it, include the level-off's lead while it is applied (with ``level_across``
+        :meth:`lead_P` and :meth:`aim_across` in the target's axes, carried into W by
+        :func:`landing_reference`; without, :meth:`level_lead` added in W)."""
         ref = landing_reference(self.plan, t, target, self.cfg)
         if not self._levelled:   # latched: once begun, this attempt stays level to the contact
-            contact_s = self.contact_in(p_W, v_W, target, R_WB, t)   # once a step: the level-off and its lead
+            contact_s = self.contact_in(p_W, v_W, target, R_WB, t, self._error("level"))   # once a step
             self._levelled = self.levelling(p_W, v_W, target, R_WB, t, contact_s=contact_s)
+            if self._error("lead") != self._error("level"):
+                contact_s = self.contact_in(p_W, v_W, target, R_WB, t, self._error("lead"))
         level = self._levelled
         self._applied = (np.zeros(3), np.zeros(3))
         if self.cfg.level_compensate and not level and self.cfg.level_lead_s > 0.0:
@@ -401,7 +399,9 @@ class LandingController:
         """(2,) [m/s] the horizontal velocity (W) the level-off will lose against the deck. Once
         level, the thrust no longer holds the horizontal force the controller was applying
         against the drag: the drag model on the air speed ``v - wind`` plus the PID's
-        integral, ``a_d`` (2,) [m/s^2]. The level-off lasts ``T``: ``level_lead_s`` plus the
+        integral and, with ``level_across``, the deck's centripetal acceleration ``v omega``
+        across, ``a_d`` (2,) [m/s^2] (its forward acceleration, fed forward as well, is left
+        out: led with it, stop-and-go's noisy estimate doubled its offsets, measured). The level-off lasts ``T``: ``level_lead_s`` plus the
         time the lowest foot takes to descend by what levelling lifts it (a vehicle leaning
         20 deg brings its front feet 3.6-4.3 cm lower than level: ~0.08 s more at 0.5 m/s,
         0.07 s at the speed preset's 0.6;
@@ -410,8 +410,9 @@ class LandingController:
         loses ``a_d (T - tau (1 - e^(-T/tau)))`` (:func:`_level_off_loss`; 0.56 m/s in 16 m/s of air at T 0.22 s, 0.66
         at T 0.245 s: a 23.6 deg lean's front feet 4.7 cm lower, at 0.5 m/s)."""
         cfg, pc = self.cfg, self._pc.cfg
-        T = cfg.level_lead_s + max(0.0, self.contact_in(p_W, v_W, target, None, t) -
-                                   self.contact_in(p_W, v_W, target, R_WB, t))
+        e = self._error("lead")
+        T = cfg.level_lead_s + max(0.0, self.contact_in(p_W, v_W, target, None, t, e) -
+                                   self.contact_in(p_W, v_W, target, R_WB, t, e))
         u = np.asarray(v_W, dtype=float)[:2] - (0.0 if wind_W is None else np.asarray(wind_W, dtype=float)[:2])
         a_d = pc.drag_gain_xy(u[0], u[1]) * u + self._pc.integral_accel()[:2]
         if cfg.level_across:   # the deck turns away from a level vehicle: its centripetal acceleration
@@ -423,11 +424,12 @@ class LandingController:
         ``level_across``, the reference moved across the path against what the level-off's
         lead will carry the vehicle across (:func:`level_carry_P` on :func:`held_force_P`: the
         drag across, the PID's integral and the deck's centripetal acceleration; on a 30 m
-        circle at 10 m/s the lead carries it 25 cm inwards, so the reference aims 25 cm
-        outside), so the contact is at the tag: the plan (x-z) has no lateral end to move.
-        Blended in linearly over ``level_ramp_s`` from this controller's first update (a jump
-        would kick the PID); followed from the estimate until the lead latches
-        (:meth:`lead_P`), then held."""
+        circle at 10 m/s the lead carries it 26 cm inwards with the `speed` preset's end, 30
+        cm with the default end, and the reference aims that far outside), so the contact is
+        at the tag: the plan (x-z) has no lateral end to move. Blended in over
+        ``level_ramp_s`` from this controller's first update by a smoothstep (continuous in
+        position and velocity: a jump, or a linear blend's velocity steps, would kick the PID);
+        followed from the estimate until the lead latches (:meth:`lead_P`), then held."""
         if self._aim is None:
             self._aim = (float(t), None)
         t0, c = self._aim
@@ -437,8 +439,8 @@ class LandingController:
             if self._lead is not None:
                 self._aim = (t0, c)
         R = self.cfg.level_ramp_s
-        w = min(1.0, max(0.0, float(t) - t0) / R)
-        rate = 1.0 / R if w < 1.0 else 0.0
+        u = min(1.0, max(0.0, float(t) - t0) / R)
+        w, rate = u * u * (3.0 - 2.0 * u), 6.0 * u * (1.0 - u) / R
         return np.array([0.0, -c * w, 0.0]), np.array([0.0, -c * rate, 0.0])
 
     def level_lead(self, t: float, p_W, v_W, target: TargetState, R_WB=None, wind_W=None,
@@ -455,8 +457,9 @@ class LandingController:
         """(position, velocity, acceleration) (3,) each [m, m/s, m/s^2] in the target's axes
         (forward, left, up) that the reference leads by before the level-off, so that the
         vehicle meets it with the speed it will lose (:meth:`level_loss`) in hand and touches
-        down at the deck's speed. Once the level-off is predicted within ``level_ramp_s`` (R), the loss's component along the path ``dv`` is
-        latched (its axis turns with the deck) and gained at a constant rate: ``s`` seconds
+        down at the deck's speed. Once the level-off is predicted within ``level_ramp_s`` (R),
+        the loss's component along the path (and, with ``level_across``, across it) ``dv`` is
+        latched in the path's axes (it turns with the deck) and gained at a constant rate: ``s`` seconds
         after that the lead is ``dv s^2 / (2 R)``, ``dv s / R`` and ``dv / R``; then held
         (``dv (s - R/2)``, ``dv``, 0) while the level-off has not come, for at most another R,
         and given back over a third R if it still has not (the lead then stays at ``2 R dv``):
@@ -472,7 +475,7 @@ class LandingController:
         zero = np.zeros(3)
         if self._lead is None:
             if contact_s is None:
-                contact_s = self.contact_in(p_W, v_W, target, R_WB, t)
+                contact_s = self.contact_in(p_W, v_W, target, R_WB, t, self._error("lead"))
             if contact_s - self.cfg.level_lead_s > self.cfg.level_ramp_s:
                 return zero, zero, zero
             loss = self.level_loss(p_W, v_W, target, R_WB, wind_W, t)
@@ -506,17 +509,26 @@ class LandingController:
         ``contact_s``: :meth:`contact_in` at these arguments when the caller has it."""
         lead = self.cfg.level_lead_s
         if contact_s is None:
-            contact_s = self.contact_in(p_W, v_W, target, R_WB, t)
+            contact_s = self.contact_in(p_W, v_W, target, R_WB, t, self._error("level"))
         return lead > 0.0 and contact_s <= lead
 
-    def contact_in(self, p_W, v_W, target: TargetState, R_WB=None, t: float | None = None) -> float:
+    def _error(self, use: str) -> str:
+        """The vertical error model ("hold" or "pid") of ``contact_error`` for ``use``: "level"
+        (the level-off's start) or "lead" (the lead's latch and the loss's length)."""
+        e = self.cfg.contact_error
+        return e if e != "split" else ("hold" if use == "level" else "pid")
+
+    def contact_in(self, p_W, v_W, target: TargetState, R_WB=None, t: float | None = None,
+                   error: str | None = None) -> float:
         """[s] predicted time to contact of the lowest foot (the feet turned by ``R_WB``), by
         ``contact_prediction``: "descent", its height above the deck over the descent speed
         relative to it (at least 0.1 m/s); "plan" (with the time ``t`` [s]), when it
         reaches the deck descending as the plan's reference does from now on (its node
-        heights, then ``final_descent_speed``) plus the vehicle's vertical speed error from
-        the reference's now, held (the PID takes it out more slowly than the last 0.2 s; a
-        vehicle descending faster than its plan must not level late). A plan ending at rest
+        heights, then ``final_descent_speed``) plus the vehicle's vertical error from the
+        reference, by ``error`` (default: ``contact_error``'s for the level-off's start):
+        "hold", the speed error held (a vehicle descending faster than its plan must not level
+        late), or "pid", the error decaying as the PID's closed loop takes it out
+        (:func:`_pd_error`; 80 % of the held one 0.15 s out, 39 % 0.6 s out). A plan ending at rest
         (``end_descending`` off) flares the descent, so its last 0.4 m took twice as long as
         the descent speed says (traced in a headwind: levelled at a predicted 0.15 s, the
         contact came 0.41 s later); one ending descending does not. Without ``t``, or with no
@@ -525,25 +537,31 @@ class LandingController:
         h = float(p_W[2]) - float(target.p_W[2]) + _lowest_foot_z(self.feet_B, up)
         if self.cfg.contact_prediction == "plan" and t is not None:
             tc = self._plan_contact_in(float(t), h, float(v_W[2]) - float(target.v_W[2]),
-                                       float(p_W[2]) - float(target.p_W[2]))
+                                       float(p_W[2]) - float(target.p_W[2]), error or self._error("level"))
             if tc is not None:
                 return tc
         return h / self._descent(v_W, target)
 
-    def _plan_contact_in(self, t: float, h: float, vz: float, z_now: float | None = None) -> float | None:
+    def _plan_contact_in(self, t: float, h: float, vz: float, z_now: float | None = None,
+                         error: str = "hold") -> float | None:
         """[s] when a foot ``h`` [m] above the deck now, descending at ``vz`` [m/s] (up
         positive, relative to the deck), reaches it along the plan's reference from ``t`` on
-        with the speed error held, or (``contact_error = "pid"``, with the body's height
-        above the tag ``z_now`` [m]) with the error from the reference decaying as the
-        position PID's closed loop does (:func:`_pd_error`) (None: not within 3 s)."""
+        with the speed error held (``error`` "hold"), or ("pid", with the body's height above
+        the tag ``z_now`` [m]) with the error from the reference decaying as the position
+        PID's closed loop does (:func:`_pd_error`) (None: not within 3 s)."""
         plan, step = self.plan, 0.01
         ts = t + np.arange(0.0, 3.0, step)
         after = ts >= plan.t_end
         z = np.where(after, float(plan.z[-1]) - self.cfg.final_descent_speed * (ts - plan.t_end),
                      np.interp(ts, plan.t, plan.z))
         zdot_ref = -self.cfg.final_descent_speed if after[0] else float(np.interp(t, plan.t, plan.zdot))
-        if self.cfg.contact_error == "pid" and z_now is not None:
-            e0 = float(z_now) - float(z[0])
+        if error == "pid" and z_now is not None:   # the error from the reference the PID follows
+            if not after[0]:
+                now = plan_sample(plan, t)
+                z0, zdot_ref = float(now.z), float(now.zdot)
+            else:
+                z0 = float(z[0])
+            e0 = float(z_now) - z0
             gains = self._pc.cfg.z
             foot = h - e0 + (z - z[0]) + _pd_error(e0, vz - zdot_ref, ts - t, gains.kp, gains.kd)
         else:

@@ -201,8 +201,8 @@ def test_the_plan_predicts_the_contact_through_its_flare():
 def test_a_vehicle_descending_faster_than_its_plan_is_predicted_to_touch_sooner(plan_14):
     # the vertical speed error from the reference held (contact_error "hold", the default
     # before 2026-12-24): 0.3 m/s faster than the plan brings the contact forward (a late
-    # level-off touched down leaning 7-8 deg and tipped); the PID's error model ("pid", the
-    # default) brings it forward too, by less (the loop takes the error out)
+    # level-off touched down leaning 7-8 deg and tipped); the PID's error model ("pid")
+    # brings it forward too, by less (the loop takes the error out)
     from alight.control.planner import plan_sample
     ctl = LandingController(plan_14, LandingConfig(contact_prediction="plan", contact_error="hold"), gear_height=0.2)
     target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
@@ -214,7 +214,7 @@ def test_a_vehicle_descending_faster_than_its_plan_is_predicted_to_touch_sooner(
     assert faster < on_plan - 0.05
     # and no later than at the faster speed held with the plan's flare added: between the two
     assert faster > (s.z - 0.2) / (0.3 - s.zdot) - 1e-9
-    pid = LandingController(plan_14, LandingConfig(contact_prediction="plan"), gear_height=0.2)
+    pid = LandingController(plan_14, LandingConfig(contact_prediction="plan", contact_error="pid"), gear_height=0.2)
     assert pid.contact_in(p, np.array([14.0, 0.0, s.zdot]), target, t=t) == pytest.approx(on_plan, abs=1e-9)
     assert faster < pid.contact_in(p, np.array([14.0, 0.0, s.zdot - 0.3]), target, t=t) < on_plan - 0.02
 
@@ -257,6 +257,11 @@ def test_with_the_pid_error_model_a_speed_error_is_predicted_to_decay_as_the_loo
                              gear_height=0.2).contact_in(p, v, target, t=t)
     assert pid == pytest.approx(t_touch, abs=0.005)                # 0.81 s
     assert held < pid - 0.1                                        # 0.69 s
+    # "split" (the default): held for the level-off's start, the PID's for the lead's latch
+    split = LandingController(plan_14, LandingConfig(contact_prediction="plan"), gear_height=0.2)
+    assert split.cfg.contact_error == "split"
+    assert split.contact_in(p, v, target, t=t) == pytest.approx(held, abs=1e-12)
+    assert split.contact_in(p, v, target, t=t, error=split._error("lead")) == pytest.approx(pid, abs=1e-12)
 
 
 def test_the_plan_ends_behind_the_tag_by_what_the_lead_carries():
@@ -291,6 +296,15 @@ def test_the_plan_ends_behind_the_tag_by_what_the_lead_carries():
     args = (0.0, [-1.0, 0.0, 2.5], [10.0, 0.0, 0.0], target)
     req = landing_request(*args, cfg, PlannerConfig(), wind_W=[-5.0, 0.0, 0.0], feet_B=feet)
     np.testing.assert_allclose(req.end, [-want, 0.0, cfg.end_height, 0.0], atol=1e-12)
+    along_only = dataclasses.replace(cfg, level_across=False)     # the along-track carry alone: the same here
+    req = landing_request(*args, along_only, PlannerConfig(), wind_W=[-5.0, 0.0, 0.0], feet_B=feet)
+    np.testing.assert_allclose(req.end, [-want, 0.0, cfg.end_height, 0.0], atol=1e-12)
+    turning = TargetState((0.0, 0.0, 0.5), 0.0, 10.0, omega=1.0 / 3.0)   # a turn's roll lifts a side foot too
+    a_turn = landing_request(0.0, [-1.0, 0.0, 2.5], [10.0, 0.0, 0.0], turning, cfg, PlannerConfig(),
+                             wind_W=[-5.0, 0.0, 0.0], feet_B=feet).end[0]
+    b_turn = landing_request(0.0, [-1.0, 0.0, 2.5], [10.0, 0.0, 0.0], turning, along_only, PlannerConfig(),
+                             wind_W=[-5.0, 0.0, 0.0], feet_B=feet).end[0]
+    assert b_turn == pytest.approx(-want, abs=1e-12) and a_turn < b_turn - 0.01
     for off in (dataclasses.replace(cfg, level_compensate=False), dataclasses.replace(cfg, level_aim=False),
                 dataclasses.replace(cfg, level_lead_s=0.0)):             # no level-off: nothing led
         req = landing_request(*args, off, PlannerConfig(), wind_W=[-5.0, 0.0, 0.0], feet_B=feet)
@@ -381,7 +395,8 @@ def test_across_a_turning_deck_the_lead_includes_its_turn_and_the_reference_aims
 
 def test_the_reference_aims_outside_the_turn_by_what_the_lead_carries_inwards(plan_14):
     # from the first update the reference moves outwards by the across carry, blended in
-    # over level_ramp_s; it follows the estimate until the lead latches, then holds
+    # over level_ramp_s by a smoothstep (its velocity continuous: no kick to the PID's D term);
+    # it follows the estimate until the lead latches, then holds
     from alight.control.landing import held_force_P, level_carry_P
     from alight.scenes.contact import TouchdownConfig, feet_B
     cfg = LandingConfig(level_lead_s=0.15, level_compensate=True, level_ramp_s=0.5, contact_prediction="descent",
@@ -404,11 +419,17 @@ def test_the_reference_aims_outside_the_turn_by_what_the_lead_carries_inwards(pl
     d, c = at(0, 1.0 / 3.0, 2.0)
     assert d == pytest.approx(0.0, abs=1e-12) and 0.2 < c < 0.4    # blended from nothing
     d, c = at(10, 1.0 / 3.0, 2.0)
-    assert d == pytest.approx(-0.4 * c, rel=1e-9)                 # 0.2 s of the 0.5 s blend
+    assert d == pytest.approx(-0.352 * c, rel=1e-9)               # 0.2 s of the 0.5 s smoothstep: 3u^2 - 2u^3
     d, c = at(30, 1.0 / 3.0, 2.0)
     assert d == pytest.approx(-c, rel=1e-9)                       # all of it, 2 m above the deck
     d, c2 = at(31, 0.2, 2.0)
     assert d == pytest.approx(-c2, rel=1e-9) and c2 < 0.7 * c     # follows the estimate
+    blend = LandingController(plan_14, cfg, gear_height=0.2, feet_B=feet)
+    tgt = TargetState((0.0, 0.0, 0.5), 0.0, 10.0, omega=1.0 / 3.0)
+    aims = [blend.aim_across(s, tgt) for s in (0.0, 0.25, 0.5, 0.6)]
+    c_b = -aims[3][0][1]
+    assert [a[1][1] for a in aims] == pytest.approx([0.0, -3.0 * c_b, 0.0, 0.0], abs=1e-12)
+    assert [a[0][1] for a in aims] == pytest.approx([0.0, -0.5 * c_b, -c_b, -c_b], abs=1e-12)
     _, c_latch = at(32, 0.2, 0.3)                                 # contact within 0.5 + 0.15 s: latched
     assert ctl._lead is not None
     d, c3 = at(33, 0.4, 0.29)
@@ -417,8 +438,9 @@ def test_the_reference_aims_outside_the_turn_by_what_the_lead_carries_inwards(pl
     assert d == pytest.approx(-c_latch + lead_y, abs=1e-12)       # the aim held, the lead on top
 
 
-def test_a_re_plan_starts_from_the_state_less_the_lead(plan_14):
-    cfg = LandingConfig(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5)
+@pytest.mark.parametrize("across", [False, True])
+def test_a_re_plan_starts_from_the_state_less_the_lead(plan_14, across):
+    cfg = LandingConfig(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5, level_across=across)
     ctl = LandingController(plan_14, cfg, gear_height=0.2)
     t = plan_14.t_end
     v = np.array([14.0, 0.0, -0.5])
@@ -433,6 +455,28 @@ def test_a_re_plan_starts_from_the_state_less_the_lead(plan_14):
     assert dv[0] > 0.1
     plain = LandingController(plan_14, dataclasses.replace(cfg, level_compensate=False), gear_height=0.2)
     np.testing.assert_allclose(plain.unled(pk, v)[0], pk, atol=0.0)
+
+
+def test_on_a_turning_deck_the_re_plan_starts_from_the_state_less_the_lead_and_the_aim(plan_14):
+    # level_across on a 30 m circle at 10 m/s: what unled() takes off is what update() added
+    # to the reference, the aim across and the turning frame's omega x r in the velocity too
+    cfg = LandingConfig(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5, contact_prediction="descent")
+    ctl = LandingController(plan_14, cfg, gear_height=0.2)
+    plain = LandingController(plan_14, dataclasses.replace(cfg, level_compensate=False), gear_height=0.2)
+    w, v = 1.0 / 3.0, np.array([10.0, 0.0, -0.5])
+    for k in range(40):                       # the aim blended in, then the lead latched (contact in 0.6 s)
+        tk = 0.02 * k
+        tgt = TargetState((0.0, 0.0, 0.5), 0.0, 10.0, omega=w)
+        pk = np.array([0.0, 0.0, 0.7 + (2.0 if k < 39 else 0.3)])
+        led = ctl.update(tk, 0.02, pk, v, tgt)[1]
+        ref = plain.update(tk, 0.02, pk, v, tgt)[1]
+    assert ctl._lead is not None
+    p0, v0 = ctl.unled(pk, v)
+    np.testing.assert_allclose(pk - p0, led.p_W - ref.p_W, atol=1e-12)
+    np.testing.assert_allclose(v - v0, led.v_W - ref.v_W, atol=1e-12)
+    dp_P = ctl.lead_P(tk, pk, v, tgt)[0] + ctl.aim_across(tk, tgt)[0]
+    assert dp_P[1] < -0.05                    # the aim outside the turn (the lead's first step is ~0)
+    np.testing.assert_allclose((led.v_W - ref.v_W)[0], -w * dp_P[1], atol=1e-12)   # omega x r along the track
 
 
 def test_the_plan_ends_descending_into_the_steady_final_descent():
