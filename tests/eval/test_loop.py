@@ -293,7 +293,7 @@ def test_a_circle_platform_landing_in_the_geometric_loop_lands():
     heading = np.unwrap([r.target_theta for r in res.rows])
     assert heading[-1] - heading[0] == pytest.approx(10.0 / 30.0 * res.t_end, rel=0.01)
     # the level-off led across the turn (landing.level_across, the deck's v omega = 3.3 m/s^2
-    # counted in what it loses): the contact comes 0.26 m/s across the deck (measured), led
+    # counted in what it loses): the contact comes 0.27 m/s across the deck (measured), led
     # along the track only 0.66 m/s outwards, most of the gear's 1 m/s limit
     def across(r):
         th = r.rows[-1].target_theta
