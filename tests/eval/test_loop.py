@@ -604,7 +604,9 @@ def test_the_nested_pad_keeps_the_target_in_view_through_stop_and_go_braking():
     # with the planner's hover input cost (the default before 2026-12-24), whose along-track
     # surges added to the overshoot: with the thrust-vector cost the single tag stays in view
     # and lands this seed on its first attempt (measured). The level-off as it was then (led
-    # along the track only, the contact predicted with the speed error held) is pinned too.
+    # along the track only, the contact predicted with the speed error held) is pinned too:
+    # with the level-off across and the split prediction (2026-12-24) the single tag lands
+    # this seed after one go-around (measured).
     from alight.config import replace_path
 
     cfg = dataclasses.replace(load_scenario("default"), camera_mode="geometric", seed=3, max_time_s=20.0)
