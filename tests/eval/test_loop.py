@@ -607,7 +607,7 @@ def test_the_nested_pad_keeps_the_target_in_view_through_stop_and_go_braking():
     # along the track only, the contact predicted with the speed error held) is pinned too:
     # with the level-off across and the split prediction (2026-12-24) the single tag comes down
     # on this seed after one go-around, 0.6 m ahead of the tag and too fast sideways (measured;
-    # the lagging filter's overshoot, which this test is about, not the level-off's).
+    # with this test's lagging filter and hover input cost; not traced further).
     from alight.config import replace_path
 
     cfg = dataclasses.replace(load_scenario("default"), camera_mode="geometric", seed=3, max_time_s=20.0)
