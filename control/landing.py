@@ -372,7 +372,7 @@ class LandingController:
         if not self._levelled:   # latched: once begun, this attempt stays level to the contact
             contact_s = self.contact_in(p_W, v_W, target, R_WB, t, self._error("level"))   # once a step
             self._levelled = self.levelling(p_W, v_W, target, R_WB, t, contact_s=contact_s)
-            if self._error("lead") != self._error("level"):
+            if self._lead is None and self._error("lead") != self._error("level"):   # latched: not needed
                 contact_s = self.contact_in(p_W, v_W, target, R_WB, t, self._error("lead"))
         level = self._levelled
         self._applied = (np.zeros(3), np.zeros(3))
