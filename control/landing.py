@@ -132,7 +132,21 @@ class LandingConfig:
                                               "speed over level_ramp_s first (:meth:`LandingController.level_lead`; on "
                                               "since 2026-12-24, off before)")
     level_ramp_s: float = param(0.5, gt=0.0, le=5.0,
-                                doc="[s] the lead's speed is gained over this long before the level-off (chosen)")
+                                doc="[s] the lead's speed is gained over this long before the level-off (chosen); "
+                                    "with level_ramp_max_s above it, longer where the tilt margin cannot gain it "
+                                    "in this long (:func:`lead_ramp`)")
+    level_ramp_max_s: float = param(0.5, gt=0.0, le=5.0,
+                                    doc="[s] with level_cap: where the tilt margin cannot gain the whole lead over "
+                                        "level_ramp_s, the ramp is lengthened to the shortest that can, at most "
+                                        "this (:func:`lead_ramp`; 18 m/s of air: ~0.7 s, 20 m/s: this); the "
+                                        "default, level_ramp_s's 0.5, never lengthens it. Measured (geometric, "
+                                        "seeds 0-49, 2026-12-24): at 20 m/s 0.5 / 1.0 / 2.0 landed 36 / 42 / 43 of "
+                                        "50 at median offsets of 6.5 / 10.2 / 15.2 cm (the contacts -0.69 / -0.49 / "
+                                        "-0.24 m/s at the median: the longer lead meets the deck nearer its "
+                                        "speed), but at 18 m/s 50 / 48 / 46 of 50 at 5.0 / 12.7 / 11.2 cm: the "
+                                        "longer lead, near the tilt limit, is followed late, and the plan's end, "
+                                        "which counts it as flown, ends the contacts 0.1 m further behind the tag "
+                                        "(bench/RESULTS.md)")
     level_cap: bool = param(True, doc="with level_compensate: cap the lead within the airframe's tilt margin "
                                       "(level_authority, :func:`lead_cap`); off: uncapped (before 2026-12-24)")
     level_authority: float = param(0.8, gt=0.0, le=1.0,
@@ -234,8 +248,8 @@ def level_carry(cfg: LandingConfig, v_air: float, feet_B=None, held: float = 0.0
     ``final_descent_speed`` with ``end_descending``, else the assumed ``contact_descent_mps``;
     :meth:`LandingController.level_loss` predicts it along the plan); it
     loses ``dv`` (:func:`_level_off_loss`), gained over ``level_ramp_s`` (R) first: carried
-    ``dv R / 2`` during the gain and ``dv T`` less the position lost while it is lost (20 cm
-    in 15 m/s of air, 17 cm at 14 m/s, with the speed preset's 0.6 m/s contact descent; 22 and 19 cm
+    ``dv R / 2`` during the gain and ``dv T`` less the position lost while it is lost (21 cm
+    in 15 m/s of air, 18 cm at 14 m/s, with the speed preset's 0.6 m/s contact descent; 23 and 20 cm
     with the default end's assumed 0.5; the lead capped by :func:`lead_cap` where the tilt runs short)."""
     a_d = cfg.position.drag_gain_xy(v_air, 0.0) * v_air + float(held)
     # nose down into the drag: the front feet lower
@@ -249,22 +263,53 @@ def air_P(target: TargetState, wind_W=None) -> np.ndarray:
     return np.array([float(target.v) - float(w @ target.e_x[:2]), -float(w @ target.e_y[:2])])
 
 
+def _tilt_margin(cfg: LandingConfig, a_d_P, u_air_P) -> tuple[float, float]:
+    """([m/s^2] the forward acceleration the tilt limit leaves beyond the force held
+    ``a_d_P`` (2,), [1/s] the drag's slope at the air speed ``u_air_P`` (2,)): :func:`lead_cap`."""
+    pc = cfg.position
+    u = np.asarray(u_air_P, dtype=float)
+    # at the tilt limit the thrust holds the height against g and the drag's vertical part
+    g_held = pc.g + pc.drag_down(float(u[0]), float(u[1]))
+    margin = g_held * math.tan(math.radians(cfg.max_tilt_deg)) - float(np.hypot(*np.asarray(a_d_P, dtype=float)))
+    return margin, pc.drag_xy + 2.0 * pc.drag_quad_xy * float(np.hypot(*u))
+
+
+def lead_ramp(cfg: LandingConfig, a_d_P, u_air_P, loss_P) -> float:
+    """[s] how long the level-off's lead ``loss_P`` (2,) [m/s] is gained over: ``level_ramp_s``,
+    or, with ``level_cap`` where the tilt margin cannot gain it that fast (:func:`lead_cap`),
+    the shortest ramp R that can, ``share margin / (1/R + k') = |dv|``, at most
+    ``level_ramp_max_s`` (``a_d_P`` (2,) [m/s^2] the force held, ``u_air_P`` (2,) [m/s] the air
+    speed). No margin at all: ``level_ramp_s`` (no lead to gain)."""
+    R0 = cfg.level_ramp_s
+    n = float(np.hypot(*np.asarray(loss_P, dtype=float)))
+    if not cfg.level_cap or cfg.level_ramp_max_s <= R0 or n <= 0.0:
+        return R0
+    margin, slope = _tilt_margin(cfg, a_d_P, u_air_P)
+    if margin <= 0.0:
+        return R0
+    k = cfg.level_authority * margin / n - slope     # 1/R that gains exactly |dv|
+    if k >= 1.0 / R0:
+        return R0
+    return cfg.level_ramp_max_s if k <= 1.0 / cfg.level_ramp_max_s else 1.0 / k
+
+
 def lead_cap(cfg: LandingConfig, a_d_P, u_air_P, loss_P) -> float:
     """The factor in [0, 1] on the level-off's lead ``loss_P`` (2,) [m/s] that the airframe
-    can gain over ``level_ramp_s`` (R) and hold (``level_authority``; 1 without ``level_cap``;
+    can gain over the ramp R (:func:`lead_ramp`: ``level_ramp_s``, longer up to
+    ``level_ramp_max_s`` where the margin is short) and hold (``level_authority``; 1 without ``level_cap``;
     0 where the force held already needs the whole tilt, e.g. 22 m/s, the M100's top speed): holding
-    the force ``a_d_P`` (2,) [m/s^2] leaves ``g tan(max_tilt_deg) - |a_d|`` of forward
-    acceleration at the tilt limit; gaining ``dv`` in R and holding it takes ``dv / R +
+    the force ``a_d_P`` (2,) [m/s^2] leaves ``(g + n) tan(max_tilt_deg) - |a_d|`` of forward
+    acceleration at the tilt limit (``n`` the drag's vertical part at the air speed,
+    ``PositionControllerConfig.drag_down``, which the thrust holds too); gaining ``dv`` in R and holding it takes ``dv / R +
     k' dv`` (``k'`` the drag's slope ``drag_xy + 2 drag_quad_xy |u|`` at the air speed
     ``u_air_P`` (2,) [m/s]), so ``dv <= share * margin / (1/R + k')``. For the M100's fit:
-    14 m/s of air allows 1.17 m/s (the level-off loses ~0.5), 18 m/s 0.61, 20 m/s 0.30 (it
+    14 m/s of air allows 1.15 m/s (the level-off loses ~0.5), 18 m/s 0.60, 20 m/s 0.31 (it
     loses ~1.0)."""
     if not cfg.level_cap:
         return 1.0
-    pc = cfg.position
-    margin = pc.g * math.tan(math.radians(cfg.max_tilt_deg)) - float(np.hypot(*np.asarray(a_d_P, dtype=float)))
-    slope = pc.drag_xy + 2.0 * pc.drag_quad_xy * float(np.hypot(*np.asarray(u_air_P, dtype=float)))
-    dv_max = cfg.level_authority * max(0.0, margin) / (1.0 / cfg.level_ramp_s + slope)
+    margin, slope = _tilt_margin(cfg, a_d_P, u_air_P)
+    R = lead_ramp(cfg, a_d_P, u_air_P, loss_P)
+    dv_max = cfg.level_authority * max(0.0, margin) / (1.0 / R + slope)
     n = float(np.hypot(*np.asarray(loss_P, dtype=float)))
     return 1.0 if n <= dv_max else dv_max / n
 
@@ -284,13 +329,17 @@ def level_carry_P(cfg: LandingConfig, a_d_P, feet_B=None, u_air_P=None) -> np.nd
     lift = 0.0
     if feet_B is not None:
         feet = np.asarray(feet_B, dtype=float).reshape(-1, 3)
-        up = np.array([-a[0], -a[1], pc.g]) / math.sqrt(a[0] ** 2 + a[1] ** 2 + pc.g ** 2)
+        gz = pc.g + (0.0 if u_air_P is None else pc.drag_down(*(float(x) for x in np.asarray(u_air_P).reshape(2))))
+        up = np.array([-a[0], -a[1], gz]) / math.sqrt(a[0] ** 2 + a[1] ** 2 + gz ** 2)
         lift = _lowest_foot_z(feet) - _lowest_foot_z(feet, up)   # leaning into the force lowers those feet
     v_c = cfg.final_descent_speed if cfg.end_descending else cfg.contact_descent_mps
     T = cfg.level_lead_s + max(0.0, lift) / v_c
     dv_per, dx_per = _level_off_loss(T, cfg.attitude_tau_s)
-    c = 1.0 if u_air_P is None else lead_cap(cfg, a, u_air_P, a * dv_per)
-    return a * (c * dv_per * (0.5 * cfg.level_ramp_s + T) - dx_per)
+    if u_air_P is None:
+        c, R = 1.0, cfg.level_ramp_s
+    else:
+        c, R = lead_cap(cfg, a, u_air_P, a * dv_per), lead_ramp(cfg, a, u_air_P, a * dv_per)
+    return a * (c * dv_per * (0.5 * R + T) - dx_per)
 
 
 def held_force_P(cfg: LandingConfig, target: TargetState, wind_W=None, integral_W=None) -> np.ndarray:
@@ -378,7 +427,8 @@ class LandingController:
         self.feet_B = (np.array([[0.0, 0.0, -self.gear_height]]) if feet_B is None
                        else np.asarray(feet_B, dtype=float).reshape(-1, 3))
         self._levelled = False   # this attempt's level-off has begun (latched)
-        self._lead = None   # (start time [s], speed along, across the path [m/s]) of the level-off's lead (latched)
+        # (start time [s], speed along, across the path [m/s], ramp [s]) of the level-off's lead (latched)
+        self._lead = None
         self._aim = None    # (first update's time [s], latched across aim [m] or None) with level_across
         self._applied = (np.zeros(3), np.zeros(3))   # the lead (position, velocity) of the last update
         self._pc = PositionController(cfg.position)
@@ -452,8 +502,8 @@ class LandingController:
         0.07 s at the speed preset's 0.6;
         the two contacts predicted by :meth:`contact_in`, at the time ``t`` [s]);
         with the attitude following the level command at ``attitude_tau_s`` (tau) the vehicle
-        loses ``a_d (T - tau (1 - e^(-T/tau)))`` (:func:`_level_off_loss`; 0.55 m/s in 16 m/s of air at T 0.22 s, 0.64
-        at T 0.245 s: a 23.1 deg lean's front feet 4.7 cm lower, at 0.5 m/s)."""
+        loses ``a_d (T - tau (1 - e^(-T/tau)))`` (:func:`_level_off_loss`; 0.58 m/s in 16 m/s of air at T 0.22 s, 0.68
+        at T 0.245 s: a 23.5 deg lean's front feet 4.7 cm lower, at 0.5 m/s)."""
         return self._loss_held(p_W, v_W, target, R_WB, wind_W, t)[0]
 
     def _loss_held(self, p_W, v_W, target: TargetState, R_WB=None, wind_W=None,
@@ -514,7 +564,8 @@ class LandingController:
         """(position, velocity, acceleration) (3,) each [m, m/s, m/s^2] in the target's axes
         (forward, left, up) that the reference leads by before the level-off, so that the
         vehicle meets it with the speed it will lose (:meth:`level_loss`) in hand and touches
-        down at the deck's speed. Once the level-off is predicted within ``level_ramp_s`` (R),
+        down at the deck's speed. Once the level-off is predicted within the ramp R
+        (:func:`lead_ramp`: ``level_ramp_s``, longer where the tilt margin is short),
         the loss's component along the path (and, with ``level_across``, across it) ``dv`` is
         latched in the path's axes (it turns with the deck) and gained at a constant rate: ``s`` seconds
         after that the lead is ``dv s^2 / (2 R)``, ``dv s / R`` and ``dv / R``; then held
@@ -533,17 +584,20 @@ class LandingController:
         if self._lead is None:
             if contact_s is None:
                 contact_s = self.contact_in(p_W, v_W, target, R_WB, t, self._error("lead"))
-            if contact_s - self.cfg.level_lead_s > self.cfg.level_ramp_s:
+            longest = max(self.cfg.level_ramp_s, self.cfg.level_ramp_max_s)
+            if contact_s - self.cfg.level_lead_s > longest:
                 return zero, zero, zero
             loss, a_d, u = self._loss_held(p_W, v_W, target, R_WB, wind_W, t)
             if not self.cfg.level_across:   # only the loss along is led (and capped): across, the PID
                 loss = float(loss @ target.e_x[:2]) * target.e_x[:2]
+            R = lead_ramp(self.cfg, a_d, u, loss)
+            if contact_s - self.cfg.level_lead_s > R:
+                return zero, zero, zero
             loss = loss * lead_cap(self.cfg, a_d, u, loss)   # what the tilt allows
             across = float(loss @ target.e_y[:2]) if self.cfg.level_across else 0.0
-            self._lead = (float(t), float(loss @ target.e_x[:2]), across)
-        t0, along, across = self._lead
+            self._lead = (float(t), float(loss @ target.e_x[:2]), across, R)
+        t0, along, across, R = self._lead
         dv = np.array([along, across, 0.0])   # latched in the path's axes: turns with the deck
-        R = self.cfg.level_ramp_s
         u = max(0.0, float(t) - t0) / R
         if u <= 1.0:     # gaining the speed
             return dv * (R * u * u / 2.0), dv * u, dv / R

@@ -302,12 +302,23 @@ class PositionControllerConfig:
     xy: HorizontalGains = field(default_factory=HorizontalGains)
     z: VerticalGains = field(default_factory=VerticalGains)
     g: float = param(9.81, gt=0.0, doc="[m/s^2] gravity")
-    drag_xy: float = param(0.117, ge=0.0, doc="[1/s] linear horizontal drag compensated: with drag_quad_xy a "
-                                              "world-frame fit, over 0-22 m/s, of the tilt the plant's body-frame "
-                                              "drag needs in steady level flight (what a flight-log identification "
-                                              "gives; within 0.3 deg of it; 0.13 and 0.0086 for the constant rotor "
-                                              "drag, scenes.plant.PlantConfig.rotor_drag)")
-    drag_quad_xy: float = param(0.009, ge=0.0, doc="[1/m] quadratic horizontal drag compensated (that fit)")
+    drag_xy: float = param(0.087, ge=0.0, doc="[1/s] linear horizontal drag compensated: with drag_quad_xy and "
+                                              "drag_down_xy4 a world-frame fit, over 1-22 m/s, of the thrust vector "
+                                              "the plant's body-frame drag needs in steady level flight (what a "
+                                              "flight-log identification of steady runs gives): the horizontal force "
+                                              "T sin(tilt) (this and drag_quad_xy) and the thrust beyond g that "
+                                              "holds the height, T cos(tilt) - g (drag_down_xy4); within 0.34 deg "
+                                              "of the tilt and 1.1 % of the thrust. Since 2026-12-24 (sixth "
+                                              "session): the fit before, 0.117 and 0.009 with no vertical term, "
+                                              "matched the tilt but not the thrust (1.169 g against the plant's "
+                                              "1.271 g at 20 m/s: the body-z drag at 31 deg pushes down), and the "
+                                              "wind estimate read the missing horizontal force as a 1.1 m/s "
+                                              "headwind in still air (bench/RESULTS.md)")
+    drag_quad_xy: float = param(0.0118, ge=0.0, doc="[1/m] quadratic horizontal drag compensated (that fit)")
+    drag_down_xy4: float = param(5.3e-6, ge=0.0,
+                                 doc="[s^2/m^3] the body-frame drag's vertical part in level forward flight, "
+                                     "compensated as thrust: drag_down_xy4 |v_xy|^4 [m/s^2] upwards (that fit; "
+                                     "0.85 m/s^2 at 20 m/s of air: the M100 holds its height there on 1.27 g)")
     drag_z: float = param(0.2, ge=0.0, doc="[1/s] linear vertical drag compensated (the plant's default)")
     drag_quad_z: float = param(0.0177, ge=0.0, doc="[1/m] quadratic vertical drag compensated (the plant's, rounded)")
     max_tilt_deg: float = param(35.0, gt=0.0, lt=90.0,
@@ -325,6 +336,12 @@ class PositionControllerConfig:
         [m/s]: ``drag_xy + drag_quad_xy |v_xy|`` (the drag acceleration is this times v)."""
         return self.drag_xy + self.drag_quad_xy * math.hypot(vx, vy)
 
+    def drag_down(self, vx: float, vy: float) -> float:
+        """[m/s^2] the thrust beyond g that holds the height in level flight at the (air)
+        velocity ``(vx, vy)`` [m/s]: ``drag_down_xy4 |v_xy|^4`` (the body-frame drag's vertical part)."""
+        s2 = vx * vx + vy * vy
+        return self.drag_down_xy4 * s2 * s2
+
 
 def attitude_from_acceleration(a_W, yaw: float, v_W=(0.0, 0.0, 0.0),
                                cfg: PositionControllerConfig = PositionControllerConfig(),
@@ -333,8 +350,9 @@ def attitude_from_acceleration(a_W, yaw: float, v_W=(0.0, 0.0, 0.0),
     velocity ``v_W`` (3,) [m/s] (drag compensated: the air velocity where the wind is
     estimated, :class:`PositionController`) with heading ``yaw`` [rad].
 
-    The thrust vector ``t = a + g e_z + D(v) v`` (the drag in world axes, linear plus
-    quadratic: ``D(v) = diag(c_xy + q_xy |v_xy|, same, c_z + q_z |v_z|)``; the plant's drag
+    The thrust vector ``t = a + g e_z + D(v) v + n(v_xy) e_z`` (the drag in world axes, linear
+    plus quadratic: ``D(v) = diag(c_xy + q_xy |v_xy|, same, c_z + q_z |v_z|)``, and the
+    vertical part of the body-frame drag in forward flight ``n = drag_down_xy4 |v_xy|^4``; the plant's drag
     acts in body axes and on the true air speed, which the flight software knows only as
     its wind estimate, :mod:`alight.control.wind`), kept at least ``thrust_min`` up and
     its tilt limited to ``max_tilt`` [rad] (default ``cfg.max_tilt_deg``), gives roll
@@ -345,7 +363,7 @@ def attitude_from_acceleration(a_W, yaw: float, v_W=(0.0, 0.0, 0.0),
     v = np.asarray(v_W, dtype=float)
     kxy = cfg.drag_gain_xy(v[0], v[1])
     kz = cfg.drag_z + cfg.drag_quad_z * abs(v[2])
-    t = (a[0] + kxy * v[0], a[1] + kxy * v[1], a[2] + cfg.g + kz * v[2])
+    t = (a[0] + kxy * v[0], a[1] + kxy * v[1], a[2] + cfg.g + kz * v[2] + cfg.drag_down(v[0], v[1]))
     mt = math.radians(cfg.max_tilt_deg) if max_tilt is None else max_tilt
     roll, pitch, norm = thrust_attitude(t, yaw, mt, cfg.thrust_min)
     return AttitudeCommand(roll=roll, pitch=pitch, thrust=min(norm, cfg.thrust_max), yaw=float(yaw))

@@ -20,13 +20,15 @@ Model (the paper's, with drag on the quadrotor's *air* speed)
     acceleration [m/s^2] along the body z axis and pitch [rad]::
 
         xddot = a_z sin(theta) - d0 - c xdot
-        zddot = a_z cos(theta) - g - c_z zdot
+        zddot = a_z cos(theta) - g' - c_z zdot
 
-    where ``d0 + c xdot`` is the horizontal drag ``(c_x + q_x |va|) va`` on the air
+    with ``g' = g + n_4 vp^4`` (:func:`g_model`: the body-frame drag's vertical part in
+    level forward flight at the platform's air speed, held over the plan like ``d0``; 0.85
+    m/s^2 at 20 m/s), where ``d0 + c xdot`` is the horizontal drag ``(c_x + q_x |va|) va`` on the air
     speed ``va = xdot + v_platform``, linearised about the platform's speed
     (``d0 = (c_x + q_x |vp|) vp``, ``c = c_x + 2 q_x |vp|``): during a landing the
     relative speed is small (at 2 m/s relative on a 14 m/s platform the error is q_x 2^2,
-    0.034 m/s^2 against 3.5 m/s^2 of drag: 1 %), and the
+    0.047 m/s^2 against 3.5 m/s^2 of drag: 1.3 %), and the
     model stays linear, so its flow stays exact (below).
 
     Sign convention: positive theta tilts the thrust forward (+x), i.e. a positive
@@ -152,14 +154,19 @@ class PlannerConfig:
 
     n_steps: int = param(50, ge=2, le=1000, doc="N shooting intervals (the brief's N = 50)")
     g: float = param(9.81, gt=0.0, doc="[m/s^2] gravity")
-    drag_x: float = param(0.117, ge=0.0, le=10.0,
+    drag_x: float = param(0.087, ge=0.0, le=10.0,
                           doc="[1/s] linear drag on the horizontal air speed: the flight software's identified "
                               "model (control.pid.PositionControllerConfig.drag_xy: a fit to the plant's steady "
-                              "level-flight tilt; a public prototype of this planner used a linear 0.5, the paper "
-                              "prints no value)")
-    drag_x_quad: float = param(0.009, ge=0.0, le=10.0,
+                              "level-flight thrust vector; a public prototype of this planner used a linear 0.5, "
+                              "the paper prints no value)")
+    drag_x_quad: float = param(0.0118, ge=0.0, le=10.0,
                                doc="[1/m] quadratic drag on the horizontal air speed (that fit), linearised about "
                                    "the platform's speed (module doc)")
+    drag_down_x4: float = param(5.3e-6, ge=0.0, le=1.0,
+                                doc="[s^2/m^3] the body-frame drag's vertical part in forward flight "
+                                    "(PositionControllerConfig.drag_down_xy4, that fit): the model's gravity is "
+                                    "g + drag_down_x4 v_platform^4 (at the platform's air speed, held over the "
+                                    "plan: 0.85 m/s^2 at 20 m/s; :func:`g_model`)")
     drag_z: float = param(0.2, ge=0.0, le=10.0, doc="[1/s] linear drag on the vertical speed (the plant's body-z "
                                                    "linear drag; its quadratic part is left out: |zdot| <= 2 m/s)")
     a_z_min: float = param(0.0, ge=0.0, doc="[m/s^2] least thrust acceleration (authors, prototype: 0)")
@@ -210,6 +217,15 @@ class PlannerConfig:
 
 
 # --------------------------------------------------------------------------- inputs / outputs
+
+
+def g_model(cfg: PlannerConfig, v_platform):
+    """[m/s^2] the model's gravity at the platform's air speed ``v_platform`` [m/s] (a float or a
+    CasADi symbol): ``g`` plus the body-frame drag's vertical part in forward flight,
+    ``drag_down_x4 v_platform^4``, which the thrust holds as it holds gravity (linearised, as the
+    horizontal drag is, about the platform's speed: the relative speed's share is left out)."""
+    v2 = v_platform * v_platform
+    return cfg.g + cfg.drag_down_x4 * v2 * v2
 
 
 def _vec(name: str, v, n: int) -> np.ndarray:
@@ -276,7 +292,8 @@ class Plan:
     time of the solve(s) [s] (fallbacks included); success: solver converged and
     the plan passed :func:`check_plan`; reason: "" or why not; iterations: solver
     iterations; max_violation: largest defect/bound/endpoint violation [m, m/s];
-    v_platform, drag_x, drag_x_quad, drag_z, g: the model it was planned with (for sampling).
+    v_platform, drag_x, drag_x_quad, drag_z, g: the model it was planned with (for sampling;
+    ``g`` is the model's gravity :func:`g_model`, the forward-flight downforce included).
     """
 
     t: np.ndarray
@@ -475,7 +492,7 @@ def _shoot_raw(X, U, dt: float, v_platform: float, cx: float, cq: float, cz: flo
 
 def shoot(X: np.ndarray, U: np.ndarray, dt: float, v_platform: float, cfg: PlannerConfig) -> np.ndarray:
     """Exact flow over one interval for states X (..., 4) and held inputs U (..., 2); returns (..., 4)."""
-    return _shoot_raw(X, U, dt, v_platform, cfg.drag_x, cfg.drag_x_quad, cfg.drag_z, cfg.g)
+    return _shoot_raw(X, U, dt, v_platform, cfg.drag_x, cfg.drag_x_quad, cfg.drag_z, g_model(cfg, v_platform))
 
 
 def shoot_jacobians(U: np.ndarray, dt: float, cfg: PlannerConfig,
@@ -488,7 +505,7 @@ def shoot_jacobians(U: np.ndarray, dt: float, cfg: PlannerConfig,
     U = np.asarray(U, dtype=float)
     x, u = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
     F = ca.vertcat(*_flow(ca.vertsplit(x), ca.vertsplit(u), dt, float(v_platform), cfg.drag_x, cfg.drag_x_quad,
-                          cfg.drag_z, cfg.g, ca))
+                          cfg.drag_z, g_model(cfg, float(v_platform)), ca))
     jac = ca.Function("shoot_jacobians", [u], [ca.jacobian(F, x), ca.jacobian(F, u)])
     A = jac(np.zeros(NU))[0].full()
     B = np.array([jac(uk)[1].full() for uk in U.reshape(-1, NU)]).reshape(U.shape[:-1] + (NX, NU))
@@ -519,7 +536,8 @@ def _u_ref(cfg: PlannerConfig, v_platform, xp) -> tuple:
     the air speed ``v_platform``, and gravity); else ``("inputs", a_ref, 0)`` with a_ref g
     (hover) or 0 (literal)."""
     if cfg.input_cost == "thrust":
-        return ("thrust", *_hold_thrust(0.0, 0.0, v_platform, cfg.drag_x, cfg.drag_x_quad, cfg.drag_z, cfg.g, xp))
+        return ("thrust", *_hold_thrust(0.0, 0.0, v_platform, cfg.drag_x, cfg.drag_x_quad, cfg.drag_z,
+                                        g_model(cfg, v_platform), xp))
     return "inputs", (cfg.g if cfg.input_cost == "hover" else 0.0), 0.0
 
 
@@ -585,7 +603,8 @@ def seed_guess(req: PlanRequest, cfg: PlannerConfig, N: int | None = None) -> tu
     X[:, 3] = np.where(s < 0.5, a[3], b[3]) * (1 - ramp) + vz * ramp
     X[:, 3] = np.maximum(X[:, 3], cfg.zdot_min * 0.9)
     xm = 0.5 * (X[:-1] + X[1:])
-    az, th = _hold_inputs(xm[:, 1], xm[:, 3], req.v_platform, cfg.drag_x, cfg.drag_x_quad, cfg.drag_z, cfg.g, _NP)
+    az, th = _hold_inputs(xm[:, 1], xm[:, 3], req.v_platform, cfg.drag_x, cfg.drag_x_quad, cfg.drag_z,
+                          g_model(cfg, req.v_platform), _NP)
     direction = 1.0 if b[0] - a[0] >= 0.0 else -1.0
     th = np.clip(th + direction * math.radians(cfg.seed_tilt_deg), -0.9 * cfg.theta_max, 0.9 * cfg.theta_max)
     az = np.clip(az, cfg.a_z_min, cfg.a_z_max)
@@ -657,7 +676,7 @@ def _make_plan(X, U, req: PlanRequest, cfg: PlannerConfig, solver: str, solve_ti
                 a_z=U[:, 0].copy(), theta=U[:, 1].copy(), cost=float(cost), solver=solver,
                 solve_time_s=float(solve_time), success=bool(ok), reason=reason, iterations=int(iters),
                 max_violation=float(viol), v_platform=float(req.v_platform), drag_x=cfg.drag_x,
-                drag_x_quad=cfg.drag_x_quad, drag_z=cfg.drag_z, g=cfg.g, request=req, warm=warm if ok else None)
+                drag_x_quad=cfg.drag_x_quad, drag_z=cfg.drag_z, g=g_model(cfg, float(req.v_platform)), request=req, warm=warm if ok else None)
 
 
 def _resample(previous: Plan, req: PlanRequest, N: int) -> tuple[np.ndarray, np.ndarray]:
@@ -699,7 +718,7 @@ def _nlp(cfg: PlannerConfig, N: int) -> dict:
     lx, lz, nx_, nz_, dt, w1, w2, w3, vp = ca.vertsplit(p)
     X = [w[i::_NS] for i in range(NX)]         # x, xdot, z, zdot at the nodes k = 0..N
     U = [w[NX + j::_NS] for j in range(NU)]    # a_z, theta over the intervals k = 0..N-1
-    nxt = _flow([c[:-1] for c in X], U, dt, vp, cfg.drag_x, cfg.drag_x_quad, cfg.drag_z, cfg.g, ca)
+    nxt = _flow([c[:-1] for c in X], U, dt, vp, cfg.drag_x, cfg.drag_x_quad, cfg.drag_z, g_model(cfg, vp), ca)
     defects = ca.horzcat(*[c[1:] - f for c, f in zip(X, nxt)])          # (N, 4)
     J = sum(_cost(X[0][1:N], X[2][1:N], U[0], U[1], ((lx, lz), (nx_, nz_)), dt, (w1, w2, w3), _u_ref(cfg, vp, ca), ca))
     return {"x": w, "p": p, "f": J, "g": ca.reshape(defects.T, -1, 1)}

@@ -91,18 +91,18 @@ def test_the_lowest_foot_of_a_leaning_vehicle_predicts_the_contact(plan_14):
 
 
 def test_the_level_off_loses_the_drag_it_was_holding(plan_14):
-    # a 14 m/s deck in a 5 m/s headwind: 19 m/s of air, the compensated drag (0.117 + 0.009 * 19)
-    # * 19 = 5.47 m/s^2; level (no lifted foot), the level-off lasts level_lead_s (0.15 s) and,
-    # behind a 0.1 s attitude lag, loses 5.47 * (0.15 - 0.1 (1 - e^-1.5)) = 0.40 m/s
+    # a 14 m/s deck in a 5 m/s headwind: 19 m/s of air, the compensated drag (0.087 + 0.0118 * 19)
+    # * 19 = 5.91 m/s^2; level (no lifted foot), the level-off lasts level_lead_s (0.15 s) and,
+    # behind a 0.1 s attitude lag, loses 5.91 * (0.15 - 0.1 (1 - e^-1.5)) = 0.43 m/s
     cfg = LandingConfig(level_lead_s=0.15, level_compensate=True)
     ctl = LandingController(plan_14, cfg, gear_height=0.2)
     target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
     v, wind = np.array([14.0, 0.0, -0.5]), np.array([-5.0, 0.0, 0.0])
-    a_d = (0.117 + 0.009 * 19.0) * 19.0
+    a_d = (0.087 + 0.0118 * 19.0) * 19.0
     loss = ctl.level_loss(np.array([0.0, 0.0, 0.9]), v, target, wind_W=wind)
     np.testing.assert_allclose(loss, [a_d * (0.15 + 0.1 * math.expm1(-1.5)), 0.0], atol=1e-9)
     assert ctl.level_loss(np.array([0.0, 0.0, 0.9]), v, target)[0] == pytest.approx(
-        (0.117 + 0.009 * 14.0) * 14.0 * (0.15 + 0.1 * math.expm1(-1.5)), rel=1e-9)    # still air
+        (0.087 + 0.0118 * 14.0) * 14.0 * (0.15 + 0.1 * math.expm1(-1.5)), rel=1e-9)    # still air
     # leaning 20 deg, the front feet 4.3 cm lower: levelling lifts them, the contact comes
     # 0.043 / 0.5 s later and the level-off lasts that much longer
     from alight.scenes.contact import TouchdownConfig, feet_B
@@ -265,17 +265,18 @@ def test_with_the_pid_error_model_a_speed_error_is_predicted_to_decay_as_the_loo
 
 
 def test_the_plan_ends_behind_the_tag_by_what_the_lead_carries():
-    # 15 m/s of air: a_d = (0.117 + 0.009 * 15) * 15 = 3.78 m/s^2 leans the vehicle 21.1 deg;
-    # levelling lifts the front feet (0.16 m ahead, 0.2 m down) by 4.4 cm, 0.09 s at the
+    # 15 m/s of air: a_d = (0.087 + 0.0118 * 15) * 15 = 3.96 m/s^2 against g + 5.3e-6 * 15^4
+    # (the drag's vertical part, which the thrust holds too) leans the vehicle 21.5 deg;
+    # levelling lifts the front feet (0.16 m ahead, 0.2 m down) by 4.5 cm, 0.09 s at the
     # assumed 0.5 m/s contact descent (contact_descent_mps; the plan ending at rest):
     # T = 0.24 s, the loss dv = a_d (T - 0.1 (1 - e^-2.4)) and the carry dv R/2 + dv T - the
     # position lost during the level-off
     from alight.control.landing import level_carry
     from alight.scenes.contact import TouchdownConfig, feet_B
-    cfg = LandingConfig(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5)
+    cfg = LandingConfig(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5, level_ramp_max_s=0.5)
     feet = feet_B(TouchdownConfig())
-    a_d = (0.117 + 0.009 * 15.0) * 15.0
-    th = math.atan2(a_d, 9.81)
+    a_d = (0.087 + 0.0118 * 15.0) * 15.0
+    th = math.atan2(a_d, 9.81 + 5.3e-6 * 15.0 ** 4)
     lift = 0.16 * math.sin(th) + 0.2 * math.cos(th) - 0.2
     T = 0.15 + lift / 0.5
     e = -math.expm1(-T / 0.1)
@@ -300,8 +301,8 @@ def test_the_plan_ends_behind_the_tag_by_what_the_lead_carries():
     req = landing_request(*args, along_only, PlannerConfig(), wind_W=[-5.0, 0.0, 0.0], feet_B=feet)
     np.testing.assert_allclose(req.end, [-want, 0.0, cfg.end_height, 0.0], atol=1e-12)
     # a turn's roll lifts a side foot too: a longer level-off carries further (uncapped); the
-    # turn's 3.3 m/s^2 takes tilt, so the cap (lead_cap: 0.61 m/s of a 1.18 m/s lead, the
-    # level-off 0.33 s) trims the carry along; along only, the force across is not counted
+    # turn's 3.3 m/s^2 takes tilt, so the cap (lead_cap, over the fixed 0.5 s ramp) trims the
+    # carry along; along only, the force across is not counted
     turning = TargetState((0.0, 0.0, 0.5), 0.0, 10.0, omega=1.0 / 3.0)
     free = dataclasses.replace(cfg, level_cap=False)
 
@@ -311,6 +312,9 @@ def test_the_plan_ends_behind_the_tag_by_what_the_lead_carries():
     a_turn, capped, b_turn = turn_end(free), turn_end(cfg), turn_end(along_only)
     assert b_turn == pytest.approx(-want, abs=1e-12) and a_turn < b_turn - 0.01
     assert a_turn < capped < 0.0
+    # with the ramp free to lengthen (lead_ramp) more of the lead is gained, over longer: the
+    # plan's end carries more than over the fixed ramp
+    assert turn_end(dataclasses.replace(cfg, level_ramp_max_s=1.0)) < capped - 0.01
     for off in (dataclasses.replace(cfg, level_compensate=False), dataclasses.replace(cfg, level_aim=False),
                 dataclasses.replace(cfg, level_lead_s=0.0)):             # no level-off: nothing led
         req = landing_request(*args, off, PlannerConfig(), wind_W=[-5.0, 0.0, 0.0], feet_B=feet)
@@ -333,35 +337,37 @@ def _carry_per(T: float, R: float = 0.5, tau: float = 0.1) -> float:
     return (T - tau * e) * (0.5 * R + T) - (0.5 * T * T - tau * T + tau * tau * e)
 
 
-@pytest.mark.parametrize("v_air, dv_max", [(14.0, 1.17), (18.0, 0.61), (20.0, 0.30)])
+@pytest.mark.parametrize("v_air, dv_max", [(14.0, 1.15), (18.0, 0.60), (20.0, 0.31)])
 def test_the_lead_is_capped_by_the_tilt_the_airframe_has_left(v_air, dv_max):
-    # at the 35 deg limit the thrust leaves g tan 35 - a_d of forward acceleration; gaining dv
-    # over R = 0.5 s and holding it takes dv / R + k' dv (k' = 0.117 + 2 * 0.009 v, the drag's
+    # at the 35 deg limit the thrust, holding the height against g and the drag's vertical part
+    # n = 5.3e-6 v^4, leaves (g + n) tan 35 - a_d of forward acceleration; gaining dv
+    # over R = 0.5 s and holding it takes dv / R + k' dv (k' = 0.087 + 2 * 0.0118 v, the drag's
     # slope): the lead is scaled to 0.8 of that margin (level_authority), level_cap off leaves it
     from alight.control.landing import lead_cap
-    cfg = LandingConfig(level_ramp_s=0.5)
-    a_d = (0.117 + 0.009 * v_air) * v_air
-    want = 0.8 * (9.81 * math.tan(math.radians(35.0)) - a_d) / (2.0 + 0.117 + 0.018 * v_air)
+    cfg = LandingConfig(level_ramp_s=0.5, level_ramp_max_s=0.5)   # the ramp never lengthened (lead_ramp)
+    a_d = (0.087 + 0.0118 * v_air) * v_air
+    want = 0.8 * ((9.81 + 5.3e-6 * v_air ** 4) * math.tan(math.radians(35.0)) - a_d) / (2.0 + 0.087 + 0.0236 * v_air)
     assert want == pytest.approx(dv_max, abs=0.005)
     assert lead_cap(cfg, (a_d, 0.0), (v_air, 0.0), (0.5 * want, 0.0)) == 1.0          # within it: untouched
     assert lead_cap(cfg, (a_d, 0.0), (v_air, 0.0), (2.0 * want, 0.0)) == pytest.approx(0.5, rel=1e-12)
     # the norm counts: a force held across (a turn) leaves less, and the lead's own direction
     assert lead_cap(cfg, (0.0, a_d), (0.0, v_air), (0.0, 2.0 * want)) == pytest.approx(0.5, rel=1e-12)
     assert lead_cap(dataclasses.replace(cfg, level_cap=False), (a_d, 0.0), (v_air, 0.0), (9.0, 0.0)) == 1.0
-    assert lead_cap(cfg, (7.0, 0.0), (v_air, 0.0), (0.1, 0.0)) == 0.0                   # no margin: no lead
+    assert lead_cap(cfg, (9.0, 0.0), (v_air, 0.0), (0.1, 0.0)) == 0.0                   # no margin: no lead
 
 
 def test_a_capped_lead_is_what_the_lead_gains_and_the_plan_end_carries():
-    # 20 m/s of still air: the level-off loses ~1 m/s, the M100 can gain 0.30 of it; the latched
+    # 20 m/s of still air: the level-off loses ~1 m/s, the M100 can gain 0.31 of it; the latched
     # lead is the capped loss, and the plan's end carries that lead (less the position the
     # level-off loses either way); uncapped, the carry is the whole lead's
     from alight.control.landing import lead_cap, level_carry, level_carry_P
     from alight.scenes.contact import TouchdownConfig, feet_B
     feet = feet_B(TouchdownConfig())
-    cfg = LandingConfig(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5, contact_prediction="descent")
+    cfg = LandingConfig(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5, level_ramp_max_s=0.5,
+                        contact_prediction="descent")
     free = dataclasses.replace(cfg, level_cap=False)
-    a_d = (0.117 + 0.009 * 20.0) * 20.0
-    th = math.atan2(a_d, 9.81)
+    a_d = (0.087 + 0.0118 * 20.0) * 20.0
+    th = math.atan2(a_d, 9.81 + 5.3e-6 * 20.0 ** 4)   # the thrust holds the drag's vertical part too
     T = 0.15 + (0.16 * math.sin(th) + 0.2 * math.cos(th) - 0.2) / 0.5
     e = -math.expm1(-T / 0.1)
     dv, dx = a_d * (T - 0.1 * e), a_d * (0.5 * T * T - 0.1 * T + 0.01 * e)
@@ -372,7 +378,7 @@ def test_a_capped_lead_is_what_the_lead_gains_and_the_plan_end_carries():
     np.testing.assert_allclose(level_carry_P(cfg, (a_d, 0.0), feet, (20.0, 0.0)), [c * dv * (0.25 + T) - dx, 0.0],
                                rtol=1e-9)
     # the controller's latched lead: the capped loss (a target at 20 m/s, the vehicle with it;
-    # no attitude given, so no lift: T = 0.15 s, a loss of 0.43 m/s capped to 0.30)
+    # no attitude given, so no lift: T = 0.15 s, a loss of 0.47 m/s capped to 0.31)
     plan = _plan_14()
     target = TargetState((0.0, 0.0, 0.5), 0.0, 20.0)
     v, p0 = np.array([20.0, 0.0, -0.5]), np.array([0.0, 0.0, 0.7 + 0.3])
@@ -381,10 +387,51 @@ def test_a_capped_lead_is_what_the_lead_gains_and_the_plan_end_carries():
         loss = ctl.level_loss(p0, v, target)
         if factor is None:
             factor = lead_cap(conf, (a_d, 0.0), (20.0, 0.0), loss)
-            assert 0.6 < factor < 0.8 and factor * loss[0] == pytest.approx(0.30, abs=0.005)
+            assert 0.6 < factor < 0.8 and factor * loss[0] == pytest.approx(0.31, abs=0.005)
         ctl.level_lead(1.0, p0, v, target)
         _, dv_led, _ = ctl.level_lead(1.5, p0, v, target)
         np.testing.assert_allclose(dv_led[:2], factor * loss, rtol=1e-9)
+
+
+@pytest.mark.parametrize("v_air", [14.0, 18.0, 20.0])
+def test_where_the_margin_is_short_the_ramp_lengthens_to_gain_the_lead(v_air):
+    # the lead dv gained over R and held needs dv / R + k' dv of the 0.8 share of the tilt
+    # margin m: with R = 0.5 s that covers a loss of 0.8 m/s at 14 m/s of air, not at 18 (R
+    # lengthens to 1 / (0.8 m / dv - k') = 0.74 s, the whole lead gained) nor at 20 (that R
+    # is past level_ramp_max_s, 1 s: the ramp is that, the lead capped to what 1 s gains)
+    from alight.control.landing import lead_cap, lead_ramp
+    cfg = LandingConfig(level_ramp_s=0.5, level_ramp_max_s=1.0)
+    a_d = (0.087 + 0.0118 * v_air) * v_air
+    m = (9.81 + 5.3e-6 * v_air ** 4) * math.tan(math.radians(35.0)) - a_d
+    k = 0.087 + 0.0236 * v_air
+    dv = 0.8                                                   # ~the level-off's loss at 18 m/s
+    R = lead_ramp(cfg, (a_d, 0.0), (v_air, 0.0), (dv, 0.0))
+    inv = 0.8 * m / dv - k                                     # 1 / R that gains exactly dv
+    want = 0.5 if inv >= 2.0 else (1.0 if inv <= 1.0 else 1.0 / inv)
+    assert R == pytest.approx(want, rel=1e-12)
+    assert R == pytest.approx({14.0: 0.5, 18.0: 0.74, 20.0: 1.0}[v_air], abs=0.005)
+    c = lead_cap(cfg, (a_d, 0.0), (v_air, 0.0), (dv, 0.0))
+    assert c == pytest.approx(min(1.0, 0.8 * m / (1.0 / R + k) / dv), rel=1e-12)
+    assert (c == 1.0) == (v_air < 20.0)                         # 14 and 18: the whole lead
+    fixed = lead_cap(dataclasses.replace(cfg, level_ramp_max_s=0.5), (a_d, 0.0), (v_air, 0.0), (dv, 0.0))
+    assert c >= fixed and (c > fixed + 0.1) == (v_air > 14.0)   # the longer ramp gains more
+    # the controller latches that ramp with the lead, and gains the lead over it
+    ctl = LandingController(_plan_14(), LandingConfig(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5,
+                                                      level_ramp_max_s=1.0, contact_prediction="descent"),
+                            gear_height=0.2)
+    target = TargetState((0.0, 0.0, 0.5), 0.0, v_air)
+    v, p0 = np.array([v_air, 0.0, -0.5]), np.array([0.0, 0.0, 0.7 + 0.6])   # contact in 1.2 s
+    a_now, u_now = ctl._held_now(v, target)
+    loss = ctl.level_loss(p0, v, target)
+    R_c = lead_ramp(ctl.cfg, a_now, u_now, loss)
+    got = ctl.lead_P(1.0, p0, v, target)
+    assert (ctl._lead is None) == (1.2 - 0.15 > R_c)            # latched once the level-off is within R
+    if ctl._lead is not None:
+        assert ctl._lead[3] == R_c
+        np.testing.assert_allclose(ctl.lead_P(1.0 + R_c, p0, v, target)[1][:2],
+                                   lead_cap(ctl.cfg, a_now, u_now, loss) * loss, rtol=1e-9)
+    else:
+        assert np.all(got[1] == 0.0)
 
 
 def test_without_level_across_only_the_loss_along_is_capped_and_led():
@@ -392,8 +439,8 @@ def test_without_level_across_only_the_loss_along_is_capped_and_led():
     # scales the along loss by its own size (the tilt margin from the whole force held), not
     # by the norm with the across part (which would cap it harder than the plan's end carries)
     from alight.control.landing import lead_cap
-    cfg = LandingConfig(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5, contact_prediction="descent",
-                        level_across=False)
+    cfg = LandingConfig(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5, level_ramp_max_s=0.5,
+                        contact_prediction="descent", level_across=False)
     plan = _plan_14()
     target = TargetState((0.0, 0.0, 0.5), 0.0, 20.0)
     wind = np.array([0.0, -5.0, 0.0])
@@ -413,10 +460,12 @@ def test_the_carry_along_and_across_comes_from_the_force_held_and_the_lean_it_ta
     from alight.scenes.contact import TouchdownConfig, feet_B
     cfg = LandingConfig(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5)
     feet = feet_B(TouchdownConfig())
-    # along only it is level_carry's (15 m/s of air: 3.78 m/s^2, pitched 21.1 deg)
-    a_d = (0.117 + 0.009 * 15.0) * 15.0
-    got = level_carry_P(cfg, (a_d, 0.0), feet)
+    # along only it is level_carry's (15 m/s of air: 3.96 m/s^2, pitched 21.5 deg against g and the
+    # drag's vertical part; without the air speed the lean is against g alone: 22.0 deg, more lift)
+    a_d = (0.087 + 0.0118 * 15.0) * 15.0
+    got = level_carry_P(cfg, (a_d, 0.0), feet, (15.0, 0.0))
     assert got[0] == pytest.approx(level_carry(cfg, 15.0, feet), rel=1e-12) and got[1] == 0.0
+    assert level_carry_P(cfg, (a_d, 0.0), feet)[0] > got[0]
     # across only: a 30 m circle at 10 m/s, v omega = 3.33 m/s^2, rolls the vehicle 18.8 deg
     # towards the centre; levelling lifts the inner feet (0.19 m aside, 0.2 m down)
     a_c = 10.0 * 10.0 / 30.0
@@ -432,8 +481,8 @@ def test_the_carry_along_and_across_comes_from_the_force_held_and_the_lean_it_ta
     # deck's centripetal acceleration across; a 5 m/s crosswind from the right adds its
     # drag across (air speed (10, -5) m/s), the PID's integral its own part
     circle = TargetState((0.0, 0.0, 0.5), 0.0, 10.0, omega=1.0 / 3.0)
-    np.testing.assert_allclose(held_force_P(cfg, circle), [(0.117 + 0.009 * 10.0) * 10.0, a_c], rtol=1e-12)
-    k = 0.117 + 0.009 * math.hypot(10.0, 5.0)
+    np.testing.assert_allclose(held_force_P(cfg, circle), [(0.087 + 0.0118 * 10.0) * 10.0, a_c], rtol=1e-12)
+    k = 0.087 + 0.0118 * math.hypot(10.0, 5.0)
     got = held_force_P(cfg, circle, wind_W=[0.0, 5.0, 0.0], integral_W=[0.2, -0.1, 0.0])
     np.testing.assert_allclose(got, [k * 10.0 + 0.2, -k * 5.0 + a_c - 0.1], rtol=1e-12)
     north = TargetState((0.0, 0.0, 0.5), math.pi / 2, 10.0, omega=1.0 / 3.0)   # in the path's axes
@@ -450,7 +499,7 @@ def test_across_a_turning_deck_the_lead_includes_its_turn_and_the_reference_aims
     target = TargetState((0.0, 0.0, 0.5), 0.0, 10.0, omega=w)
     v = np.array([10.0, 0.0, -0.5])
     per = 0.15 + 0.1 * math.expm1(-1.5)
-    along = (0.117 + 0.009 * 10.0) * 10.0
+    along = (0.087 + 0.0118 * 10.0) * 10.0
     ctl = LandingController(plan_14, cfg, gear_height=0.2)
     np.testing.assert_allclose(ctl.level_loss(np.array([0.0, 0.0, 0.9]), v, target), [along * per, 10.0 * w * per],
                                rtol=1e-9)
@@ -478,7 +527,7 @@ def test_the_reference_aims_outside_the_turn_by_what_the_lead_carries_inwards(pl
     # from the first update the reference moves outwards by the across carry, blended in
     # over level_ramp_s by a smoothstep (its velocity continuous: no kick to the PID's D term);
     # it follows the estimate until the lead latches, then holds
-    from alight.control.landing import held_force_P, level_carry_P
+    from alight.control.landing import air_P, held_force_P, level_carry_P
     from alight.scenes.contact import TouchdownConfig, feet_B
     cfg = LandingConfig(level_lead_s=0.15, level_compensate=True, level_ramp_s=0.5, contact_prediction="descent",
                         level_across=True)
@@ -493,7 +542,7 @@ def test_the_reference_aims_outside_the_turn_by_what_the_lead_carries_inwards(pl
         tgt = TargetState((10.0 * t, 0.0, 0.5), 0.0, 10.0, omega=omega)
         p = np.array([10.0 * t, 0.0, 0.5 + 0.2 + height])
         held = ctl.integral_accel()          # the PID's integral the aim sees (it integrates the error)
-        c = float(level_carry_P(cfg, held_force_P(cfg, tgt, None, held), feet)[1])
+        c = float(level_carry_P(cfg, held_force_P(cfg, tgt, None, held), feet, air_P(tgt))[1])
         d = ctl.update(t, 0.02, p, v, tgt)[1].p_W - plain.update(t, 0.02, p, v, tgt)[1].p_W
         return d[1], c
 

@@ -136,7 +136,8 @@ def test_thrust_vector_round_trip_and_quadrotor_convention(a, yaw, v):
     v = np.asarray(v, dtype=float)
     kxy = cfg.drag_xy + cfg.drag_quad_xy * math.hypot(v[0], v[1])
     drag = np.array([kxy, kxy, cfg.drag_z + cfg.drag_quad_z * abs(v[2])]) * v
-    np.testing.assert_allclose(thrust_W, np.asarray(a) + [0, 0, G] + drag, atol=1e-12)
+    down = cfg.drag_down_xy4 * (v[0] ** 2 + v[1] ** 2) ** 2   # the drag's vertical part in forward flight
+    np.testing.assert_allclose(thrust_W, np.asarray(a) + [0, 0, G + down] + drag, atol=1e-12)
     # The attitude of scenes.quadrotor's construction (no drag there; within both
     # tilt limits here): one geometry, ``yaw`` the Z-Y-X Euler yaw (what the plant's
     # rpy holds) for the controller and the datasets' approach attitudes alike.
@@ -181,12 +182,16 @@ def test_position_controller_tracks_a_5mps_target_in_the_plant():
 @pytest.mark.parametrize("speed", [2.0, 6.0, 10.0, 14.0, 20.0, 22.0])
 def test_identified_drag_holds_the_plants_steady_level_flight_tilt(speed):
     # The flight software's world-frame drag (a fit) against the plant's body-frame
-    # drag (its rotor part at the thrust it flies with): the tilt each needs to hold
-    # ``speed`` level in still air, within 0.5 deg (fitted: 0.3).
+    # drag (its rotor part at the thrust it flies with): the tilt and the thrust each needs
+    # to hold ``speed`` level in still air, within 0.5 deg (fitted: 0.34) and 1.5 % (fitted:
+    # 1.1). The thrust counts: at 20 m/s the plant's body-z drag at 31 deg pushes down, the
+    # height needs 1.27 g; a fit of the tilt alone (0.117 + 0.009 |v|) asked for 1.17 g, and
+    # the wind estimate read the missing horizontal force as a 1.1 m/s headwind.
     from alight.scenes.plant import PlantConfig, trim
-    t = trim([0.0, 0.0, 10.0], (speed, 0.0, 0.0), 0.0, PlantConfig()).tilt
+    q = trim([0.0, 0.0, 10.0], (speed, 0.0, 0.0), 0.0, PlantConfig())
     c = attitude_from_acceleration([0.0, 0.0, 0.0], 0.0, [speed, 0.0, 0.0])
-    assert math.degrees(abs(c.pitch - t)) < 0.5
+    assert math.degrees(abs(c.pitch - q.tilt)) < 0.5
+    assert c.thrust == pytest.approx(q.thrust, rel=0.015)
 
 
 def test_target_prediction_is_the_two_wheel_arc():

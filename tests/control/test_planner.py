@@ -71,14 +71,17 @@ def assert_feasible(plan, req, cfg, tol=1e-6):
 def test_exact_flow_matches_fine_integration_and_its_jacobians():
     cfg = PlannerConfig()
     x0, u, dt, vp = np.array([0.3, -1.0, 4.0, -0.5]), np.array([11.0, 0.3]), 0.1, 4.0
-    # reference: 10 000 Euler sub-steps of the ODE (the drag linearised about vp, module doc)
+    # reference: 10 000 Euler sub-steps of the ODE (the drag linearised about vp, module doc;
+    # the model's gravity g plus the drag's vertical part at vp, 5.3e-6 vp^4)
+    g_eff = cfg.g + 5.3e-6 * vp ** 4
+    assert cfg.drag_down_x4 == 5.3e-6
     q = cfg.drag_x_quad
     c, d0 = cfg.drag_x + 2 * q * vp, (cfg.drag_x + q * vp) * vp
     x = x0.copy()
     h = dt / 10000
     for _ in range(10000):
         xd = np.array([x[1], u[0] * math.sin(u[1]) - d0 - c * x[1],
-                       x[3], u[0] * math.cos(u[1]) - cfg.g - cfg.drag_z * x[3]])
+                       x[3], u[0] * math.cos(u[1]) - g_eff - cfg.drag_z * x[3]])
         x = x + h * xd
     np.testing.assert_allclose(shoot(x0, u, dt, vp, cfg), x, atol=1e-5)
     A, B = shoot_jacobians(u, dt, cfg, vp)
@@ -276,7 +279,7 @@ def test_the_thrust_input_cost_is_the_thrust_vectors_distance_from_the_trim():
     U = np.column_stack([rng.uniform(7.0, 13.0, N), rng.uniform(-0.3, 0.6, N)])
     X = rollout(req.start, U, T / N, vp, cfg)
     d0 = (cfg.drag_x + cfg.drag_x_quad * vp) * vp
-    f = U[:, :1] * np.column_stack([np.sin(U[:, 1]), np.cos(U[:, 1])]) - [d0, cfg.g]
+    f = U[:, :1] * np.column_stack([np.sin(U[:, 1]), np.cos(U[:, 1])]) - [d0, cfg.g + cfg.drag_down_x4 * vp ** 4]
     assert cost_terms(X, U, req, cfg)["input"] == pytest.approx(cfg.w_input * T / N * float(np.sum(f * f)), rel=1e-12)
     hover = PlannerConfig(input_cost="hover")   # |[a_z - g, theta]|^2, the default before
     g = U - [cfg.g, 0.0]
@@ -299,7 +302,8 @@ def test_a_descent_on_a_fast_platform_neither_tilts_to_descend_nor_surges_and_re
     hover = Planner(PlannerConfig(input_cost="hover")).plan(req)
     assert thrust.success and hover.success
     cfg = PlannerConfig()
-    trim = math.atan2((cfg.drag_x + cfg.drag_x_quad * req.v_platform) * req.v_platform, cfg.g)
+    trim = math.atan2((cfg.drag_x + cfg.drag_x_quad * req.v_platform) * req.v_platform,
+                      cfg.g + cfg.drag_down_x4 * req.v_platform ** 4)
     # the start drifts back at 0.18 m/s: the first 6 nodes (0.34 s) take it out
     assert np.all(np.diff(thrust.x[:5]) < 0.0) and np.all(np.diff(thrust.x[6:]) > 0.0), thrust.x
     assert np.max(np.abs(thrust.theta - trim)) < math.radians(12.0), np.degrees(thrust.theta)
