@@ -19,7 +19,11 @@ u^T / |u|``), corrected by the navigation's velocity (white noise ``vel_sigma_mp
 Every modelling error the controller makes (the world-frame drag fit against the plant's
 body-frame drag, the thrust, the navigation's attitude bias: 0.5 deg is 0.09 m/s^2, a
 0.2 m/s wind error at 10 m/s) lands in the estimate, which is what the compensation
-needs. Vertical wind is not estimated. Only the flight software's own signals enter:
+needs, and what the planner takes for air speed: a drag fitted to the tilt alone, which
+misses the thrust the body-z drag takes at speed (1.17 g asked at 20 m/s where the plant
+needs 1.27 g), read as a 1.1 m/s headwind in still air there and made most landing plans
+infeasible (the controller's drag is fitted to the thrust vector since 2026-12-24:
+:class:`alight.control.pid.PositionControllerConfig`). Vertical wind is not estimated. Only the flight software's own signals enter:
 the navigation's velocity and attitude, and its commanded thrust.
 """
 
@@ -50,7 +54,9 @@ class WindEstimateConfig:
                                  "/ crosswind against 1.51 / 1.33 with 0.5, the value before 2026-12-24, and 1.47 / "
                                  "1.41 with 8; tests/control/test_wind.py), its gusts followed, not only the mean; "
                                  "in still air the estimate is noisier (the speed preset's still-air flights: a median 1.07 m/s RMS "
-                                 "against the true wind, 0.74 before; the Dryden cells 1.44, 1.65 before)")
+                                 "against the true wind, 0.74 before; the Dryden cells 1.44, 1.65 before; with the "
+                                 "drag fitted to the thrust vector, 2026-12-24, 1.01 and 1.39: at 20 m/s 1.05, "
+                                 "1.53 with the old fit's bias)")
     vel_sigma: float = param(0.1, gt=0.0, le=10.0,
                              doc="[m/s] the navigation velocity's noise (the GNSS preset's vel_sigma_mps)")
     wind_sigma0: float = param(5.0, gt=0.0, le=50.0, doc="[m/s] the wind's prior standard deviation (prior mean 0)")

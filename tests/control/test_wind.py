@@ -15,18 +15,19 @@ PC = PositionControllerConfig()
 DT = 0.01
 
 
-def _fly(wind, seconds, v_W=(10.0, 0.0, 0.0), seed=0, later=None, walk=None, dryden=False):
+def _fly(wind, seconds, v_W=(10.0, 0.0, 0.0), seed=0, later=None, walk=None, dryden=False, drag=None):
     """The M100 plant trimmed at ``v_W`` in ``wind`` (3,), its trim command held; the filter
     (its random walk ``walk``; None: the default) fed the velocity with the navigation's 0.1
     m/s white noise. ``later``: (t, wind) a change of the true wind at t; ``dryden``: light
-    Dryden turbulence on top (seeded from ``seed``). Returns the estimates and the true winds
+    Dryden turbulence on top (seeded from ``seed``); ``drag``: the filter's (linear, quadratic)
+    drag model (None: the controller's identified one). Returns the estimates and the true winds
     (n, 3) each, one per 10 ms step (the wind that acts over the step the estimate precedes)."""
     rng = np.random.default_rng(seed)
     cfg = P.PlantConfig()
     q = P.trim([0.0, 0.0, 10.0], v_W, 0.0, cfg, wind)
     cmd = AttitudeCommand(float(q.rpy[0]), float(q.rpy[1]), q.thrust, yaw=0.0)
     est = WindEstimator(WindEstimateConfig() if walk is None else WindEstimateConfig(wind_walk=walk),
-                        PC.drag_xy, PC.drag_quad_xy)
+                        *((PC.drag_xy, PC.drag_quad_xy) if drag is None else drag))
     turb = DrydenTurbulence(DrydenConfig(enabled=True), wind, np.random.default_rng(seed + 100)) if dryden else None
     out, true, w = [], [], np.asarray(wind, dtype=float)
     for k in range(int(round(seconds / DT))):
@@ -94,3 +95,17 @@ def test_bad_steps_are_refused_and_the_estimate_is_bounded():
     for _ in range(300):   # level, 10 m/s held without the thrust that holds it: "a strong tailwind"
         w = est.update(DT, [10.0, 0.0, 0.0], R, 9.81)
     assert math.hypot(w[0], w[1]) == pytest.approx(3.0, rel=1e-9)   # clipped to max_wind_mps
+
+
+def test_in_still_air_at_speed_the_estimate_reads_no_wind_and_the_tilt_only_fit_a_headwind():
+    # 20 m/s level in still air on the trim's thrust (1.27 g: the plant's body-z drag at 31
+    # deg pushes down): the controller's drag, fitted to the thrust vector, predicts the
+    # horizontal force the thrust gives, so the filter reads no wind (mean over the last 5 s
+    # within 0.3 m/s); the fit of the tilt alone (0.117 + 0.009 |v|, before 2026-12-24)
+    # misses 0.5 m/s^2 of it and reads a headwind of ~1.1 m/s (the planner then budgeted
+    # 21 m/s of air and most landing plans at 20 m/s were infeasible)
+    est, true = _fly(np.zeros(3), 10.0, v_W=(20.0, 0.0, 0.0))
+    assert np.all(true == 0.0)
+    assert np.linalg.norm(est[-500:, :2].mean(axis=0)) < 0.3
+    old, _ = _fly(np.zeros(3), 10.0, v_W=(20.0, 0.0, 0.0), drag=(0.117, 0.009))
+    assert -1.5 < old[-500:, 0].mean() < -0.8
