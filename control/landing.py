@@ -26,8 +26,8 @@ PID holds); they vanish at the touchdown, where x and xdot go to 0.
 
 and a position PID (:class:`alight.control.pid.PositionController`) corrects the
 error ``p_ref - p`` around the feed-forward ``a_ff`` (the plan's thrust and pitch,
-rotated into W by the platform heading: the thrust vector ``a_ff + g e_z + D v``
-equals the plan's ``a_z [sin theta e_x + cos theta e_z]`` when the model holds).
+rotated into W by the platform heading: the thrust vector ``a_ff + g e_z + D v + n e_z``,
+``n`` the drag's vertical part in forward flight, equals the plan's ``a_z [sin theta e_x + cos theta e_z]`` when the model holds).
 Yaw follows the target heading. After the plan's end the reference keeps descending at
 ``final_descent_speed`` relative to the deck until touchdown, so a plan that ends just
 above the deck still lands. By default the plan ends at rest 0.1 m up, below the gear's
@@ -129,7 +129,8 @@ class LandingConfig:
                                               "behind the deck by the drag it was holding (the drag model on the "
                                               "air speed and the PID's integral) over the level-off's real length "
                                               "(level_lead_s plus the lifted front foot's descent), so it gains that "
-                                              "speed over level_ramp_s first (:meth:`LandingController.level_lead`; on "
+                                              "speed over the ramp first (level_ramp_s, :func:`lead_ramp`; "
+                                              ":meth:`LandingController.level_lead`; on "
                                               "since 2026-12-24, off before)")
     level_ramp_s: float = param(0.5, gt=0.0, le=5.0,
                                 doc="[s] the lead's speed is gained over this long before the level-off (chosen); "
@@ -139,7 +140,9 @@ class LandingConfig:
                                     doc="[s] with level_cap: where the tilt margin cannot gain the whole lead over "
                                         "level_ramp_s, the ramp is lengthened to the shortest that can, at most "
                                         "this (:func:`lead_ramp`; 18 m/s of air: ~0.7 s, 20 m/s: this); the "
-                                        "default, level_ramp_s's 0.5, never lengthens it. Measured (geometric, "
+                                        "default, level_ramp_s's 0.5 (or any value not above level_ramp_s), never "
+                                        "lengthens it; the ramp is taken afresh each step until the lead latches, "
+                                        "so a noisy force held can latch a ramp other than the plan's end counted. Measured (geometric, "
                                         "seeds 0-49, 2026-12-24): at 20 m/s 0.5 / 1.0 / 2.0 landed 36 / 42 / 43 of "
                                         "50 at median offsets of 6.5 / 10.2 / 15.2 cm (the contacts -0.69 / -0.49 / "
                                         "-0.24 m/s at the median: the longer lead meets the deck nearer its "
@@ -152,9 +155,9 @@ class LandingConfig:
     level_authority: float = param(0.8, gt=0.0, le=1.0,
                                    doc="with level_cap: the share of the airframe's tilt margin the "
                                        "lead may use (:func:`lead_cap`): the lead's speed gained over "
-                                       "level_ramp_s and held needs a forward acceleration of dv / R plus "
-                                       "the drag of dv, from what max_tilt_deg leaves beyond the force held "
-                                       "(g tan(max tilt) - a_d); a lead past it is scaled down and the plan's "
+                                       "the ramp R (:func:`lead_ramp`) and held needs a forward acceleration of "
+                                       "dv / R plus the drag of dv, from what max_tilt_deg leaves beyond the force "
+                                       "held ((g + n) tan(max tilt) - |a_d|, n the drag's vertical part); a lead past it is scaled down and the plan's "
                                        "end (level_aim) carries the scaled lead. At 20 m/s the M100 holds "
                                        "31 of its 35 deg and cannot gain the 1 m/s the level-off loses in "
                                        "0.5 s (measured, geometric, uncapped: contacts a median 0.26 m behind "
@@ -240,14 +243,15 @@ def landing_request(t: float, p_W, v_W, target: TargetState, cfg: LandingConfig 
 def level_carry(cfg: LandingConfig, v_air: float, feet_B=None, held: float = 0.0) -> float:
     """[m] how far ahead of the plan's end the level-off's lead carries the vehicle along the
     track by the contact, in steady flight at the air speed ``v_air`` [m/s] along it, the
-    lead's speed gained in exactly ``level_ramp_s`` and followed: the force held, ``a_d =
-    drag_gain(v_air) v_air + held`` (the PID's integral along the track [m/s^2]), leans the
-    vehicle ``atan(a_d / g)`` (pitch only; a crosswind's roll left out), so that
+    lead's speed gained over exactly the ramp R (:func:`lead_ramp`) and followed: the force
+    held, ``a_d = drag_gain(v_air) v_air + held`` (the PID's integral along the track
+    [m/s^2]), leans the vehicle ``atan(a_d / (g + n))`` (``n`` the drag's vertical part at
+    ``v_air``; pitch only; a crosswind's roll left out), so that
     levelling lifts its lowest foot (of ``feet_B`` (n, 3) [m] in B; none: no lift) and the
     level-off lasts ``T = level_lead_s + lift / v_c`` (the descent speed at contact:
     ``final_descent_speed`` with ``end_descending``, else the assumed ``contact_descent_mps``;
     :meth:`LandingController.level_loss` predicts it along the plan); it
-    loses ``dv`` (:func:`_level_off_loss`), gained over ``level_ramp_s`` (R) first: carried
+    loses ``dv`` (:func:`_level_off_loss`), gained over R first: carried
     ``dv R / 2`` during the gain and ``dv T`` less the position lost while it is lost (21 cm
     in 15 m/s of air, 18 cm at 14 m/s, with the speed preset's 0.6 m/s contact descent; 23 and 20 cm
     with the default end's assumed 0.5; the lead capped by :func:`lead_cap` where the tilt runs short)."""
@@ -297,7 +301,8 @@ def lead_cap(cfg: LandingConfig, a_d_P, u_air_P, loss_P) -> float:
     """The factor in [0, 1] on the level-off's lead ``loss_P`` (2,) [m/s] that the airframe
     can gain over the ramp R (:func:`lead_ramp`: ``level_ramp_s``, longer up to
     ``level_ramp_max_s`` where the margin is short) and hold (``level_authority``; 1 without ``level_cap``;
-    0 where the force held already needs the whole tilt, e.g. 22 m/s, the M100's top speed): holding
+    0 where the force held already needs the whole tilt; ~0 at 22 m/s, the M100's top speed, where
+    the fit, 0.4 deg short of the plant's 35 deg there, leaves 0.11 m/s^2 and 0.03 m/s): holding
     the force ``a_d_P`` (2,) [m/s^2] leaves ``(g + n) tan(max_tilt_deg) - |a_d|`` of forward
     acceleration at the tilt limit (``n`` the drag's vertical part at the air speed,
     ``PositionControllerConfig.drag_down``, which the thrust holds too); gaining ``dv`` in R and holding it takes ``dv / R +
@@ -322,8 +327,9 @@ def level_carry_P(cfg: LandingConfig, a_d_P, feet_B=None, u_air_P=None) -> np.nd
     the vehicle leans along ``a_d_P`` (pitch and roll), so that levelling lifts its lowest
     foot by the combined lean and the level-off lasts ``T = level_lead_s + lift / v_c``; each
     axis carries ``a (c dv_per (R/2 + T) - dx_per)`` (:func:`_level_off_loss`), ``c`` the
-    lead's cap (:func:`lead_cap`, at the air speed ``u_air_P`` (2,) [m/s]; 1 without it):
-    the position lost during the level-off is lost whether or not it was led."""
+    lead's cap (:func:`lead_cap`) and R its ramp (:func:`lead_ramp`), at the air speed
+    ``u_air_P`` (2,) [m/s]; without it ``c`` 1, R ``level_ramp_s`` and the lean against g
+    alone: the position lost during the level-off is lost whether or not it was led."""
     pc = cfg.position
     a = np.asarray(a_d_P, dtype=float).reshape(2)
     lift = 0.0
@@ -584,7 +590,7 @@ class LandingController:
         if self._lead is None:
             if contact_s is None:
                 contact_s = self.contact_in(p_W, v_W, target, R_WB, t, self._error("lead"))
-            longest = max(self.cfg.level_ramp_s, self.cfg.level_ramp_max_s)
+            longest = max(self.cfg.level_ramp_s, self.cfg.level_ramp_max_s) if self.cfg.level_cap else self.cfg.level_ramp_s
             if contact_s - self.cfg.level_lead_s > longest:
                 return zero, zero, zero
             loss, a_d, u = self._loss_held(p_W, v_W, target, R_WB, wind_W, t)

@@ -307,8 +307,8 @@ class PositionControllerConfig:
                                               "the plant's body-frame drag needs in steady level flight (what a "
                                               "flight-log identification of steady runs gives): the horizontal force "
                                               "T sin(tilt) (this and drag_quad_xy) and the thrust beyond g that "
-                                              "holds the height, T cos(tilt) - g (drag_down_xy4); within 0.34 deg "
-                                              "of the tilt and 1.1 % of the thrust. Since 2026-12-24 (sixth "
+                                              "holds the height, T cos(tilt) - g (drag_down_xy4); within 0.4 deg "
+                                              "of the tilt and 1.2 % of the thrust (at 22 m/s). Since 2026-12-24 (sixth "
                                               "session): the fit before, 0.117 and 0.009 with no vertical term, "
                                               "matched the tilt but not the thrust (1.169 g against the plant's "
                                               "1.271 g at 20 m/s: the body-z drag at 31 deg pushes down), and the "
@@ -318,7 +318,11 @@ class PositionControllerConfig:
     drag_down_xy4: float = param(5.3e-6, ge=0.0,
                                  doc="[s^2/m^3] the body-frame drag's vertical part in level forward flight, "
                                      "compensated as thrust: drag_down_xy4 |v_xy|^4 [m/s^2] upwards (that fit; "
-                                     "0.85 m/s^2 at 20 m/s of air: the M100 holds its height there on 1.27 g)")
+                                     "0.85 m/s^2 at 20 m/s of air: the M100 holds its height there on 1.27 g). A function of the "
+                                     "speed alone: the plant's comes from the body-z air flow of the lean, so "
+                                     "a vehicle levelled at speed (the level-off) is asked for that much lift "
+                                     "too much over its last 0.2-0.3 s, as the z integral held it before the "
+                                     "fit (seen, not modelled)")
     drag_z: float = param(0.2, ge=0.0, doc="[1/s] linear vertical drag compensated (the plant's default)")
     drag_quad_z: float = param(0.0177, ge=0.0, doc="[1/m] quadratic vertical drag compensated (the plant's, rounded)")
     max_tilt_deg: float = param(35.0, gt=0.0, lt=90.0,

@@ -24,7 +24,10 @@ Model (the paper's, with drag on the quadrotor's *air* speed)
 
     with ``g' = g + n_4 vp^4`` (:func:`g_model`: the body-frame drag's vertical part in
     level forward flight at the platform's air speed, held over the plan like ``d0``; 0.85
-    m/s^2 at 20 m/s), where ``d0 + c xdot`` is the horizontal drag ``(c_x + q_x |va|) va`` on the air
+    m/s^2 at 20 m/s; held, it is off by its slope 4 n_4 vp^3 xdot, 0.14 m/s^2 at 2 m/s
+    relative on a 14 m/s deck, 0.34 on a 20 m/s one, which the PID's integral takes; the
+    crosswind's share is not in it either: the plan sees the air along the track), where
+    ``d0 + c xdot`` is the horizontal drag ``(c_x + q_x |va|) va`` on the air
     speed ``va = xdot + v_platform``, linearised about the platform's speed
     (``d0 = (c_x + q_x |vp|) vp``, ``c = c_x + 2 q_x |vp|``): during a landing the
     relative speed is small (at 2 m/s relative on a 14 m/s platform the error is q_x 2^2,
@@ -50,7 +53,7 @@ Transcription: direct multiple shooting on N intervals of dt = T / N
         (c = 0:  phi1 = dt,  phi2 = dt^2 / 2)
 
     with ``c`` the linearised drag's slope and the forcing ``f = a_z sin(theta) - d0`` for x and
-    ``f = a_z cos(theta) - g`` for z. Constraints (eqs. 20-29): the defects
+    ``f = a_z cos(theta) - g'`` for z (``g'``: :func:`g_model`). Constraints (eqs. 20-29): the defects
     ``X_{k+1} - F(X_k, U_k) = 0``; ``X_0`` = start and ``X_N`` = end (through equal
     bounds); ``a_z in [a_z_min, a_z_max]``, ``|theta| <= theta_max``,
     ``zdot >= zdot_min`` (descent speed) and ``z >= min(z_start, z_end)`` for the
@@ -64,8 +67,8 @@ Cost (eqs. 17-19), as time integrals so weights do not depend on N or T::
 
     The input cost (``input_cost = "thrust"``, the default since 2026-12-24) is the
     thrust vector's distance from the one that holds the platform's pace in the air:
-    ``f(u) = a_z [sin theta, cos theta]``, ``f_h = [d0, g]`` (the drag at the air speed,
-    and gravity; hover in still air on a still platform). The paper calls the term "input"
+    ``f(u) = a_z [sin theta, cos theta]``, ``f_h = [d0, g']`` (the drag at the air speed,
+    and gravity with the drag's vertical part, :func:`g_model`; hover in still air on a still platform). The paper calls the term "input"
     and prints no form; this one is the choice of a careful engineer, measured: the
     alternative ``"hover"``, ``|[a_z - g, theta]|^2`` (the default before), charged a lower
     thrust but not a tilt, so its plans descended by TILTING (35 deg on the first step of a

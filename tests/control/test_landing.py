@@ -412,26 +412,35 @@ def test_where_the_margin_is_short_the_ramp_lengthens_to_gain_the_lead(v_air):
     assert R == pytest.approx({14.0: 0.5, 18.0: 0.74, 20.0: 1.0}[v_air], abs=0.005)
     c = lead_cap(cfg, (a_d, 0.0), (v_air, 0.0), (dv, 0.0))
     assert c == pytest.approx(min(1.0, 0.8 * m / (1.0 / R + k) / dv), rel=1e-12)
-    assert (c == 1.0) == (v_air < 20.0)                         # 14 and 18: the whole lead
+    assert (c == pytest.approx(1.0, abs=1e-12)) == (v_air < 20.0)   # 14 and 18: the whole lead
     fixed = lead_cap(dataclasses.replace(cfg, level_ramp_max_s=0.5), (a_d, 0.0), (v_air, 0.0), (dv, 0.0))
     assert c >= fixed and (c > fixed + 0.1) == (v_air > 14.0)   # the longer ramp gains more
-    # the controller latches that ramp with the lead, and gains the lead over it
+    # the controller latches that ramp with the lead, and gains the lead over it: the contact
+    # 0.9 s out, the level-off 0.75 s out (no attitude given: no lift); the loss level (0.15 s
+    # of the held force) is ~0.47 m/s at 20 m/s (R lengthens to ~0.86 s: latched now), less at
+    # 14 and 18 m/s (R stays 0.5 s: not yet)
     ctl = LandingController(_plan_14(), LandingConfig(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5,
                                                       level_ramp_max_s=1.0, contact_prediction="descent"),
                             gear_height=0.2)
     target = TargetState((0.0, 0.0, 0.5), 0.0, v_air)
-    v, p0 = np.array([v_air, 0.0, -0.5]), np.array([0.0, 0.0, 0.7 + 0.6])   # contact in 1.2 s
+    v, p0 = np.array([v_air, 0.0, -0.5]), np.array([0.0, 0.0, 0.7 + 0.45])   # contact in 0.9 s
     a_now, u_now = ctl._held_now(v, target)
     loss = ctl.level_loss(p0, v, target)
     R_c = lead_ramp(ctl.cfg, a_now, u_now, loss)
+    assert (R_c > 0.75) == (v_air == 20.0) and (R_c == 0.5) == (v_air < 20.0)
     got = ctl.lead_P(1.0, p0, v, target)
-    assert (ctl._lead is None) == (1.2 - 0.15 > R_c)            # latched once the level-off is within R
-    if ctl._lead is not None:
-        assert ctl._lead[3] == R_c
-        np.testing.assert_allclose(ctl.lead_P(1.0 + R_c, p0, v, target)[1][:2],
-                                   lead_cap(ctl.cfg, a_now, u_now, loss) * loss, rtol=1e-9)
-    else:
+    assert (ctl._lead is not None) == (v_air == 20.0)           # latched once the level-off is within R
+    if ctl._lead is None:
         assert np.all(got[1] == 0.0)
+        return
+    assert ctl._lead[3] == R_c
+    dv = lead_cap(ctl.cfg, a_now, u_now, loss) * loss
+    assert 0.5 < R_c < 1.0                                      # long enough: the whole lead, over it
+    np.testing.assert_allclose(dv, loss, rtol=1e-9)
+    dp, dvel, acc = ctl.lead_P(1.0 + R_c, p0, v, target)        # the ramp's end: dv R / 2 and dv
+    np.testing.assert_allclose(dp[:2], dv * R_c / 2.0, rtol=1e-9)
+    np.testing.assert_allclose(dvel[:2], dv, rtol=1e-9)
+    np.testing.assert_allclose(ctl.lead_P(1.0 + 0.5 * R_c, p0, v, target)[1][:2], 0.5 * dv, rtol=1e-9)
 
 
 def test_without_level_across_only_the_loss_along_is_capped_and_led():

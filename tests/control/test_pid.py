@@ -183,8 +183,8 @@ def test_position_controller_tracks_a_5mps_target_in_the_plant():
 def test_identified_drag_holds_the_plants_steady_level_flight_tilt(speed):
     # The flight software's world-frame drag (a fit) against the plant's body-frame
     # drag (its rotor part at the thrust it flies with): the tilt and the thrust each needs
-    # to hold ``speed`` level in still air, within 0.5 deg (fitted: 0.34) and 1.5 % (fitted:
-    # 1.1). The thrust counts: at 20 m/s the plant's body-z drag at 31 deg pushes down, the
+    # to hold ``speed`` level in still air, within 0.5 deg (fitted: 0.40) and 1.5 % (fitted:
+    # 1.2). The thrust counts: at 20 m/s the plant's body-z drag at 31 deg pushes down, the
     # height needs 1.27 g; a fit of the tilt alone (0.117 + 0.009 |v|) asked for 1.17 g, and
     # the wind estimate read the missing horizontal force as a 1.1 m/s headwind.
     from alight.scenes.plant import PlantConfig, trim

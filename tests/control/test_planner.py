@@ -70,10 +70,10 @@ def assert_feasible(plan, req, cfg, tol=1e-6):
 
 def test_exact_flow_matches_fine_integration_and_its_jacobians():
     cfg = PlannerConfig()
-    x0, u, dt, vp = np.array([0.3, -1.0, 4.0, -0.5]), np.array([11.0, 0.3]), 0.1, 4.0
+    x0, u, dt, vp = np.array([0.3, -1.0, 4.0, -0.5]), np.array([11.0, 0.3]), 0.1, 16.0
     # reference: 10 000 Euler sub-steps of the ODE (the drag linearised about vp, module doc;
     # the model's gravity g plus the drag's vertical part at vp, 5.3e-6 vp^4)
-    g_eff = cfg.g + 5.3e-6 * vp ** 4
+    g_eff = cfg.g + 5.3e-6 * vp ** 4                            # 0.35 m/s^2 above g at 16 m/s
     assert cfg.drag_down_x4 == 5.3e-6
     q = cfg.drag_x_quad
     c, d0 = cfg.drag_x + 2 * q * vp, (cfg.drag_x + q * vp) * vp
@@ -310,3 +310,13 @@ def test_a_descent_on_a_fast_platform_neither_tilts_to_descend_nor_surges_and_re
     assert math.degrees(hover.theta[0]) > 34.0, np.degrees(hover.theta[:3])
     went_back = float(np.max(np.maximum.accumulate(hover.x) - hover.x))   # the largest step back along x
     assert went_back > 0.02, hover.x
+
+
+def test_the_planner_and_the_controllers_share_one_identified_drag():
+    # the planner's model and the position controller's compensation are the same fit of the
+    # plant's steady thrust vector (control.pid.PositionControllerConfig.drag_xy's doc): a
+    # refit of one without the other plans a lean the controller does not fly
+    from alight.control.pid import PositionControllerConfig
+    pc, cfg = PositionControllerConfig(), PlannerConfig()
+    assert (cfg.drag_x, cfg.drag_x_quad, cfg.drag_down_x4) == (pc.drag_xy, pc.drag_quad_xy, pc.drag_down_xy4)
+    assert planner_mod.g_model(cfg, 20.0) == pytest.approx(cfg.g + pc.drag_down(20.0, 0.0), rel=1e-12)
