@@ -27,7 +27,8 @@ PID holds); they vanish at the touchdown, where x and xdot go to 0.
 and a position PID (:class:`alight.control.pid.PositionController`) corrects the
 error ``p_ref - p`` around the feed-forward ``a_ff`` (the plan's thrust and pitch,
 rotated into W by the platform heading: the thrust vector ``a_ff + g e_z + D v + n e_z``,
-``n`` the drag's vertical part in forward flight, equals the plan's ``a_z [sin theta e_x + cos theta e_z]`` when the model holds).
+``n`` the drag's vertical part in forward flight, equals the plan's
+``a_z [sin theta e_x + cos theta e_z]`` when the model holds).
 Yaw follows the target heading. After the plan's end the reference keeps descending at
 ``final_descent_speed`` relative to the deck until touchdown, so a plan that ends just
 above the deck still lands. By default the plan ends at rest 0.1 m up, below the gear's
@@ -142,7 +143,8 @@ class LandingConfig:
                                         "this (:func:`lead_ramp`; 18 m/s of air: ~0.7 s, 20 m/s: this); the "
                                         "default, level_ramp_s's 0.5 (or any value not above level_ramp_s), never "
                                         "lengthens it; the ramp is taken afresh each step until the lead latches, "
-                                        "so a noisy force held can latch a ramp other than the plan's end counted. Measured (geometric, "
+                                        "so a noisy force held can latch a ramp other than the plan's end counted. "
+                                        "Measured (geometric, "
                                         "seeds 0-49, 2026-12-24): at 20 m/s 0.5 / 1.0 / 2.0 landed 36 / 42 / 43 of "
                                         "50 at median offsets of 6.5 / 10.2 / 15.2 cm (the contacts -0.69 / -0.49 / "
                                         "-0.24 m/s at the median: the longer lead meets the deck nearer its "
@@ -157,7 +159,8 @@ class LandingConfig:
                                        "lead may use (:func:`lead_cap`): the lead's speed gained over "
                                        "the ramp R (:func:`lead_ramp`) and held needs a forward acceleration of "
                                        "dv / R plus the drag of dv, from what max_tilt_deg leaves beyond the force "
-                                       "held ((g + n) tan(max tilt) - |a_d|, n the drag's vertical part); a lead past it is scaled down and the plan's "
+                                       "held ((g + n) tan(max tilt) - |a_d|, n the drag's vertical part); a lead "
+                                       "past it is scaled down and the plan's "
                                        "end (level_aim) carries the scaled lead. At 20 m/s the M100 holds "
                                        "31 of its 35 deg and cannot gain the 1 m/s the level-off loses in "
                                        "0.5 s (measured, geometric, uncapped: contacts a median 0.26 m behind "
@@ -305,7 +308,8 @@ def lead_cap(cfg: LandingConfig, a_d_P, u_air_P, loss_P) -> float:
     the fit, 0.4 deg short of the plant's 35 deg there, leaves 0.11 m/s^2 and 0.03 m/s): holding
     the force ``a_d_P`` (2,) [m/s^2] leaves ``(g + n) tan(max_tilt_deg) - |a_d|`` of forward
     acceleration at the tilt limit (``n`` the drag's vertical part at the air speed,
-    ``PositionControllerConfig.drag_down``, which the thrust holds too); gaining ``dv`` in R and holding it takes ``dv / R +
+    ``PositionControllerConfig.drag_down``, which the thrust holds too); gaining ``dv`` in R
+    and holding it takes ``dv / R +
     k' dv`` (``k'`` the drag's slope ``drag_xy + 2 drag_quad_xy |u|`` at the air speed
     ``u_air_P`` (2,) [m/s]), so ``dv <= share * margin / (1/R + k')``. For the M100's fit:
     14 m/s of air allows 1.15 m/s (the level-off loses ~0.5), 18 m/s 0.60, 20 m/s 0.31 (it
@@ -590,7 +594,8 @@ class LandingController:
         if self._lead is None:
             if contact_s is None:
                 contact_s = self.contact_in(p_W, v_W, target, R_WB, t, self._error("lead"))
-            longest = max(self.cfg.level_ramp_s, self.cfg.level_ramp_max_s) if self.cfg.level_cap else self.cfg.level_ramp_s
+            longest = (max(self.cfg.level_ramp_s, self.cfg.level_ramp_max_s) if self.cfg.level_cap
+                       else self.cfg.level_ramp_s)
             if contact_s - self.cfg.level_lead_s > longest:
                 return zero, zero, zero
             loss, a_d, u = self._loss_held(p_W, v_W, target, R_WB, wind_W, t)

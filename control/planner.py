@@ -68,7 +68,8 @@ Cost (eqs. 17-19), as time integrals so weights do not depend on N or T::
     The input cost (``input_cost = "thrust"``, the default since 2026-12-24) is the
     thrust vector's distance from the one that holds the platform's pace in the air:
     ``f(u) = a_z [sin theta, cos theta]``, ``f_h = [d0, g']`` (the drag at the air speed,
-    and gravity with the drag's vertical part, :func:`g_model`; hover in still air on a still platform). The paper calls the term "input"
+    and gravity with the drag's vertical part, :func:`g_model`; hover in still air on a still
+    platform). The paper calls the term "input"
     and prints no form; this one is the choice of a careful engineer, measured: the
     alternative ``"hover"``, ``|[a_z - g, theta]|^2`` (the default before), charged a lower
     thrust but not a tilt, so its plans descended by TILTING (35 deg on the first step of a
