@@ -270,15 +270,45 @@ def air_P(target: TargetState, wind_W=None) -> np.ndarray:
     return np.array([float(target.v) - float(w @ target.e_x[:2]), -float(w @ target.e_y[:2])])
 
 
+def _g_held(cfg: LandingConfig, u_air_P) -> float:
+    """[m/s^2] what the thrust holds up in level flight at the air speed ``u_air_P`` (2,) [m/s]:
+    g and the drag's vertical part (``PositionControllerConfig.drag_down``)."""
+    u = np.asarray(u_air_P, dtype=float).reshape(2)
+    return cfg.position.g + cfg.position.drag_down(float(u[0]), float(u[1]))
+
+
 def _tilt_margin(cfg: LandingConfig, a_d_P, u_air_P) -> tuple[float, float]:
     """([m/s^2] the forward acceleration the tilt limit leaves beyond the force held
     ``a_d_P`` (2,), [1/s] the drag's slope at the air speed ``u_air_P`` (2,)): :func:`lead_cap`."""
     pc = cfg.position
-    u = np.asarray(u_air_P, dtype=float)
     # at the tilt limit the thrust holds the height against g and the drag's vertical part
-    g_held = pc.g + pc.drag_down(float(u[0]), float(u[1]))
-    margin = g_held * math.tan(math.radians(cfg.max_tilt_deg)) - float(np.hypot(*np.asarray(a_d_P, dtype=float)))
-    return margin, pc.drag_xy + 2.0 * pc.drag_quad_xy * float(np.hypot(*u))
+    margin = (_g_held(cfg, u_air_P) * math.tan(math.radians(cfg.max_tilt_deg))
+              - float(np.hypot(*np.asarray(a_d_P, dtype=float))))
+    return margin, pc.drag_xy + 2.0 * pc.drag_quad_xy * float(np.hypot(*np.asarray(u_air_P, dtype=float)))
+
+
+def _ramp_from(cfg: LandingConfig, n: float, margin: float, slope: float) -> float:
+    """[s] :func:`lead_ramp` for a lead of ``n`` [m/s] and the tilt margin's ``margin``
+    [m/s^2] and drag slope ``slope`` [1/s] (:func:`_tilt_margin`)."""
+    R0 = cfg.level_ramp_s
+    if cfg.level_ramp_max_s <= R0 or n <= 0.0 or margin <= 0.0:
+        return R0
+    k = cfg.level_authority * margin / n - slope     # 1/R that gains exactly |dv|
+    if k >= 1.0 / R0:
+        return R0
+    return cfg.level_ramp_max_s if k <= 1.0 / cfg.level_ramp_max_s else 1.0 / k
+
+
+def lead_cap_ramp(cfg: LandingConfig, a_d_P, u_air_P, loss_P) -> tuple[float, float]:
+    """(:func:`lead_cap`, :func:`lead_ramp`) of the lead ``loss_P`` (2,) [m/s], from one tilt
+    margin: the factor on the lead and the ramp [s] it is gained over."""
+    if not cfg.level_cap:
+        return 1.0, cfg.level_ramp_s
+    n = float(np.hypot(*np.asarray(loss_P, dtype=float)))
+    margin, slope = _tilt_margin(cfg, a_d_P, u_air_P)
+    R = _ramp_from(cfg, n, margin, slope)
+    dv_max = cfg.level_authority * max(0.0, margin) / (1.0 / R + slope)
+    return (1.0 if n <= dv_max else dv_max / n), R
 
 
 def lead_ramp(cfg: LandingConfig, a_d_P, u_air_P, loss_P) -> float:
@@ -287,17 +317,7 @@ def lead_ramp(cfg: LandingConfig, a_d_P, u_air_P, loss_P) -> float:
     the shortest ramp R that can, ``share margin / (1/R + k') = |dv|``, at most
     ``level_ramp_max_s`` (``a_d_P`` (2,) [m/s^2] the force held, ``u_air_P`` (2,) [m/s] the air
     speed). No margin at all: ``level_ramp_s`` (no lead to gain)."""
-    R0 = cfg.level_ramp_s
-    n = float(np.hypot(*np.asarray(loss_P, dtype=float)))
-    if not cfg.level_cap or cfg.level_ramp_max_s <= R0 or n <= 0.0:
-        return R0
-    margin, slope = _tilt_margin(cfg, a_d_P, u_air_P)
-    if margin <= 0.0:
-        return R0
-    k = cfg.level_authority * margin / n - slope     # 1/R that gains exactly |dv|
-    if k >= 1.0 / R0:
-        return R0
-    return cfg.level_ramp_max_s if k <= 1.0 / cfg.level_ramp_max_s else 1.0 / k
+    return lead_cap_ramp(cfg, a_d_P, u_air_P, loss_P)[1]
 
 
 def lead_cap(cfg: LandingConfig, a_d_P, u_air_P, loss_P) -> float:
@@ -314,13 +334,7 @@ def lead_cap(cfg: LandingConfig, a_d_P, u_air_P, loss_P) -> float:
     ``u_air_P`` (2,) [m/s]), so ``dv <= share * margin / (1/R + k')``. For the M100's fit:
     14 m/s of air allows 1.15 m/s (the level-off loses ~0.5), 18 m/s 0.60, 20 m/s 0.31 (it
     loses ~1.0)."""
-    if not cfg.level_cap:
-        return 1.0
-    margin, slope = _tilt_margin(cfg, a_d_P, u_air_P)
-    R = lead_ramp(cfg, a_d_P, u_air_P, loss_P)
-    dv_max = cfg.level_authority * max(0.0, margin) / (1.0 / R + slope)
-    n = float(np.hypot(*np.asarray(loss_P, dtype=float)))
-    return 1.0 if n <= dv_max else dv_max / n
+    return lead_cap_ramp(cfg, a_d_P, u_air_P, loss_P)[0]
 
 
 def level_carry_P(cfg: LandingConfig, a_d_P, feet_B=None, u_air_P=None) -> np.ndarray:
@@ -339,7 +353,7 @@ def level_carry_P(cfg: LandingConfig, a_d_P, feet_B=None, u_air_P=None) -> np.nd
     lift = 0.0
     if feet_B is not None:
         feet = np.asarray(feet_B, dtype=float).reshape(-1, 3)
-        gz = pc.g + (0.0 if u_air_P is None else pc.drag_down(*(float(x) for x in np.asarray(u_air_P).reshape(2))))
+        gz = pc.g if u_air_P is None else _g_held(cfg, u_air_P)
         up = np.array([-a[0], -a[1], gz]) / math.sqrt(a[0] ** 2 + a[1] ** 2 + gz ** 2)
         lift = _lowest_foot_z(feet) - _lowest_foot_z(feet, up)   # leaning into the force lowers those feet
     v_c = cfg.final_descent_speed if cfg.end_descending else cfg.contact_descent_mps
@@ -348,7 +362,7 @@ def level_carry_P(cfg: LandingConfig, a_d_P, feet_B=None, u_air_P=None) -> np.nd
     if u_air_P is None:
         c, R = 1.0, cfg.level_ramp_s
     else:
-        c, R = lead_cap(cfg, a, u_air_P, a * dv_per), lead_ramp(cfg, a, u_air_P, a * dv_per)
+        c, R = lead_cap_ramp(cfg, a, u_air_P, a * dv_per)
     return a * (c * dv_per * (0.5 * R + T) - dx_per)
 
 
@@ -601,10 +615,10 @@ class LandingController:
             loss, a_d, u = self._loss_held(p_W, v_W, target, R_WB, wind_W, t)
             if not self.cfg.level_across:   # only the loss along is led (and capped): across, the PID
                 loss = float(loss @ target.e_x[:2]) * target.e_x[:2]
-            R = lead_ramp(self.cfg, a_d, u, loss)
+            c, R = lead_cap_ramp(self.cfg, a_d, u, loss)
             if contact_s - self.cfg.level_lead_s > R:
                 return zero, zero, zero
-            loss = loss * lead_cap(self.cfg, a_d, u, loss)   # what the tilt allows
+            loss = loss * c   # what the tilt allows
             across = float(loss @ target.e_y[:2]) if self.cfg.level_across else 0.0
             self._lead = (float(t), float(loss @ target.e_x[:2]), across, R)
         t0, along, across, R = self._lead
