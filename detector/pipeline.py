@@ -86,6 +86,13 @@ class DetectorConfig:
     invariant_min_margin: float = param(30.0, ge=0.0, le=255.0,
                                         doc="decision-margin gate on the invariant image [grey levels], replacing "
                                             "the families' own (tag16h5: 10); 0 keeps the families' own")
+    edge_clearance_cells: float = param(
+        1.0, ge=0.0, le=10.0,
+        doc="a detection whose corners come nearer the searched image's edge (the frame, or the window) than this "
+            "many of its own cells (its quad's mean side over the family's width_at_border) is reported but not "
+            "chosen for the target: the image's edge clips the light ring the quad's edges are fitted against "
+            "(one cell on tag36h11), and the corners move (bench/bench_border.py); the window still follows it. "
+            "0: every detection may be chosen (before 2026-12-25). Chosen: the ring's width")
     window: WindowConfig = field(default_factory=WindowConfig)
     resize: ResizeConfig = field(default_factory=ResizeConfig)
 
@@ -106,6 +113,20 @@ class FrameDetections:
     scale: float
     latency_s: float
     alpha: float | None
+
+
+def border_clearance_cells(corners_px: np.ndarray, family: str, bounds: tuple[float, float, float, float]) -> float:
+    """The corners' least distance to the edge of ``bounds`` = (u_lo, v_lo, u_hi, v_hi)
+    [px, pixel-centre coordinates: a W-wide image spans -0.5 .. W - 0.5], in the tag's own
+    cells (the quad's mean side over ``family``'s ``width_at_border``); negative when a
+    corner lies outside."""
+    c = np.asarray(corners_px, dtype=float)
+    side = float(np.mean(np.linalg.norm(c - np.roll(c, 1, axis=0), axis=1)))
+    cell = side / _tags.family_layout(family).width_at_border
+    u_lo, v_lo, u_hi, v_hi = bounds
+    gap = min(float(np.min(c[:, 0] - u_lo)), float(np.min(u_hi - c[:, 0])),
+              float(np.min(c[:, 1] - v_lo)), float(np.min(v_hi - c[:, 1])))
+    return gap / max(cell, 1e-9)
 
 
 def _gray_from_srgb8(rgb8: np.ndarray) -> np.ndarray:
@@ -233,15 +254,23 @@ class TagDetector:
             m = (d.center_px + 0.5) / sxy - 0.5 + off
             out.append(Detection(d.family, d.tag_id, c, m, d.hamming, d.margin, d.T_CF))
         ours = [d for d in out if (d.family, d.tag_id) in self.levels]
-        chosen = None
-        if ours:
-            if self.variant.nested:
-                chosen = max(ours, key=lambda d: self.levels[(d.family, d.tag_id)])
-            else:
-                # Without 'nested' the target is the pad's outermost tag only (inner
-                # tags the backend happens to decode are still reported).
-                outer = [d for d in ours if self.levels[(d.family, d.tag_id)] == 0]
-                chosen = outer[0] if outer else None
-        # A window needs a pose: keep the last detection with one; forget it when lost.
-        self._last = chosen if chosen is not None and chosen.T_CF is not None else None
+        bounds = ((-0.5, -0.5, W - 0.5, H - 0.5) if roi is None
+                  else (roi.u0 - 0.5, roi.v0 - 0.5, roi.u1 - 0.5, roi.v1 - 0.5))
+        clear = [d for d in ours
+                 if border_clearance_cells(d.corners_px, d.family, bounds) >= self.cfg.edge_clearance_cells]
+        chosen = self._choose(clear)
+        # A window needs a pose: keep the last detection with one (one too near the edge to
+        # be chosen still places the window); forget it when lost.
+        anchor = chosen if chosen is not None else self._choose(ours)
+        self._last = anchor if anchor is not None and anchor.T_CF is not None else None
         return FrameDetections(tuple(out), chosen, roi, s, time.perf_counter() - t0, self.alpha)
+
+    def _choose(self, ours: list[Detection]) -> Detection | None:
+        """The target among the pad's detections: the innermost with ``nested``, else the
+        outermost tag only (inner tags the backend happens to decode are still reported)."""
+        if not ours:
+            return None
+        if self.variant.nested:
+            return max(ours, key=lambda d: self.levels[(d.family, d.tag_id)])
+        outer = [d for d in ours if self.levels[(d.family, d.tag_id)] == 0]
+        return outer[0] if outer else None

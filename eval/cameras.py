@@ -17,7 +17,9 @@ detections of that frame, the delivered image when there is one, and timings).
   much faster, for controller work, and labelled "NOT rendered" in every output.
 
 Both decide what is in view with the datasets' rule (:func:`alight.render.camera.tag_view`);
-the geometric camera adds the detector's size limit (``min_side_px``) and its dropouts.
+the geometric camera adds the detector's size limit (``min_side_px``), its dropouts and
+its edge rule (``detector.edge_clearance_cells``: a tag nearer the image's edge than that is
+reported, not chosen).
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ import numpy as np
 
 from ..config import configclass, param
 from ..detector.backends import pose_T_CF
-from ..detector.pipeline import DetectorConfig, FrameDetections
+from ..detector.pipeline import DetectorConfig, FrameDetections, border_clearance_cells
 from ..detector.types import Detection
 from ..render.camera import CameraConfig, intrinsics, tag_view
 from ..render.scene import RenderConfig
@@ -86,8 +88,12 @@ class GeometricCamera:
     rendered = False
 
     def __init__(self, cfg: GeometricCameraConfig, camera: CameraConfig, design: _tags.PadDesign,
-                 rng: np.random.Generator):
+                 rng: np.random.Generator, edge_clearance_cells: float = 0.0):
+        """``edge_clearance_cells``: the detector's rule (``DetectorConfig.edge_clearance_cells``):
+        a tag whose corners come nearer the image's edge than this many of its cells is
+        reported but not chosen, as the rendered camera's detector does."""
         self.cfg, self.design, self.rng = cfg, design, rng
+        self.edge_clearance_cells = edge_clearance_cells
         self.K = intrinsics(camera)
         self.size_px = (camera.width_px, camera.height_px)
         self.levels = {(t.family, t.tag_id): i for i, t in enumerate(design.tags)}
@@ -106,7 +112,10 @@ class GeometricCamera:
             c = view.corners_px + self.rng.normal(0.0, self.cfg.pixel_sigma, view.corners_px.shape)
             out.append(Detection(spec.family, spec.tag_id, c, c.mean(axis=0), 0, 100.0,
                                  pose_T_CF(c, spec.size, self.K)))
-        chosen = max(out, key=lambda d: self.levels[(d.family, d.tag_id)]) if out else None
+        W, H = self.size_px
+        clear = [d for d in out if border_clearance_cells(d.corners_px, d.family, (-0.5, -0.5, W - 0.5, H - 0.5))
+                 >= self.edge_clearance_cells]
+        chosen = max(clear, key=lambda d: self.levels[(d.family, d.tag_id)]) if clear else None
         fd = FrameDetections(tuple(out), chosen, None, 1.0, time.perf_counter() - t0, None)
         return CameraFrame(world.t, fd, None, None)
 

@@ -1,12 +1,13 @@
 """Detector variants: invariant math, window arithmetic, and real renders."""
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
 from alight.detector.invariant import InvariantTransform, alpha_by_entropy, invariant_image
-from alight.detector.pipeline import DetectorConfig, TagDetector, parse_variant
+from alight.detector.pipeline import DetectorConfig, TagDetector, border_clearance_cells, parse_variant
 from alight.detector.window import ResizeConfig, WindowConfig, resize_factor, roi_from_detection, scale_K
 from alight.render.camera import CameraConfig
 from alight.render.dataset import tag_truths
@@ -121,9 +122,9 @@ def _scene(print_name, shadow: bool, pad="tag36h11", height=2.0):
     )
 
 
-def _render(sc, n=2, size=(320, 240)):
+def _render(sc, n=2, size=(320, 240), spp=16):
     cam = CameraConfig(width_px=size[0], height_px=size[1], fov_deg=70.0)
-    r = SceneRenderer(sc, cam, RenderConfig(spp=16))
+    r = SceneRenderer(sc, cam, RenderConfig(spp=spp))
     e = r.metering_exposure()
     out = []
     for k, st in enumerate(world_states(sc, np.arange(n) * 0.1)):
@@ -189,3 +190,45 @@ def test_alpha_by_entropy_on_a_render(bluegreen_half_shadow):
     _, [(_, lin, _)] = bluegreen_half_shadow
     a = alpha_by_entropy(lin)
     assert math.isfinite(a) and 0.35 < a < 0.65
+
+
+def test_border_clearance_in_the_tags_own_cells():
+    # tag36h11: 8 cells across the detected square; an 80 px square has 10 px cells
+    sq = np.array([[20.0, 100.0], [100.0, 100.0], [100.0, 20.0], [20.0, 20.0]])
+    assert border_clearance_cells(sq, "tag36h11", (-0.5, -0.5, 319.5, 239.5)) == pytest.approx(2.05)
+    assert border_clearance_cells(sq + [0.0, 134.5], "tag36h11", (-0.5, -0.5, 319.5, 239.5)) == pytest.approx(0.5)
+    # tag16h5: 6 cells; a corner outside the bounds is negative
+    assert border_clearance_cells(sq - [30.0, 0.0], "tag16h5", (-0.5, -0.5, 319.5, 239.5)) == pytest.approx(-9.5 / (80 / 6))
+
+
+def _slid_to_the_edge(clearance_cells: float, height: float = 0.8):
+    """A render with the tag slid toward the image's bottom edge until its true corners are
+    ``clearance_cells`` of its cells from it (the slide from a first render at the centre)."""
+    r, [(_, _, truth)] = _render(_scene("bluegreen", shadow=False, height=height), n=1, spp=4)
+    c = truth[0].corners()
+    side = float(np.mean(np.linalg.norm(c - np.roll(c, 1, axis=0), axis=1)))
+    f_px = float(r.K[1, 1])
+    v_far = 239.5 - clearance_cells * side / 8.0
+    dx = (v_far - c[:, 1].max()) / f_px * (f_px * 0.5 / side)   # pixels -> metres at the tag's range
+    sc = dataclasses.replace(_scene("bluegreen", shadow=False, height=height),
+                             approach=ApproachConfig(kind="hover", start_offset=(dx, 0.0, height)))
+    return _render(sc, n=1, spp=4)
+
+
+def test_a_tag_cut_by_the_image_edge_is_reported_but_not_chosen():
+    # The true corners on the image's edge: the detector still decodes the tag but fits its
+    # quad to what the edge leaves (measured: corners 11-19 px off, the position 2-3 cm;
+    # bench/bench_border.py), reporting it some 0.35-0.6 of a cell inside the image.
+    r, [(png, _, truth)] = _slid_to_the_edge(0.0)
+    assert border_clearance_cells(truth[0].corners(), "tag36h11", (-0.5, -0.5, 319.5, 239.5)) == pytest.approx(0.0, abs=0.05)
+    every = TagDetector("gray", DetectorConfig(edge_clearance_cells=0.0), r.K, r.design).process(srgb8=png)
+    assert every.chosen is not None and every.chosen.tag_id == 0
+    assert np.linalg.norm(every.chosen.corners_px - truth[0].corners(), axis=1).max() > 5.0
+    det = TagDetector("gray", DetectorConfig(), r.K, r.design)
+    fd = det.process(srgb8=png)
+    assert [d.tag_id for d in fd.detections] == [0] and fd.chosen is None
+    assert det._last is fd.detections[0]          # the window still follows it
+    # A cell and a half inside, the same tag is chosen, its corners within a pixel (4 spp)
+    r, [(png, _, truth)] = _slid_to_the_edge(1.5)
+    fd = TagDetector("gray", DetectorConfig(), r.K, r.design).process(srgb8=png)
+    assert fd.chosen is not None and np.linalg.norm(fd.chosen.corners_px - truth[0].corners(), axis=1).max() < 1.0
