@@ -321,10 +321,22 @@ class PositionControllerConfig:
                                      "compensated as thrust: drag_down_xy4 |v_xy|^4 [m/s^2] upwards (that fit; "
                                      "0.85 m/s^2 at 20 m/s of air: the M100 holds its height there on 1.27 g). "
                                      "A function of the "
-                                     "speed alone: the plant's comes from the body-z air flow of the lean, so "
-                                     "a vehicle levelled at speed (the level-off) is asked for that much lift "
-                                     "too much over its last 0.2-0.3 s, as the z integral held it before the "
-                                     "fit (seen, not modelled)")
+                                     "speed, at the lean that holds it: the plant's comes from the body-z air "
+                                     "flow of that lean, and a level airframe's drag is horizontal "
+                                     "(drag_down_lean)")
+    drag_down_lean: bool = param(False, doc="the drag's vertical part only as far as the tilt limit lets the "
+                                            "vehicle lean into the drag: drag_down times min(1, tan(max tilt) / "
+                                            "tan(the lean that holds the drag)), so a level-off (tilt limit 0) "
+                                            "asks for no downforce (the plant at 20 m/s of air: 0.85 m/s^2 down "
+                                            "at its 31.2 deg lean, 0 level, -0.15 to -0.19, up, at 5-10 deg). "
+                                            "Off (the default): the level-off asks for the full 0.85 m/s^2 too "
+                                            "much at 20 m/s, which slows its descent (0.42 m/s at contact against "
+                                            "the plan's 0.6). Measured on (geometric speed preset, 20 m/s, seeds "
+                                            "0-49, 2026-12-25): the contact 0.44 m/s behind the deck's speed "
+                                            "against 0.70, but at 0.58 m/s down and 2.9 deg of tilt left, and "
+                                            "34/50 landed against 38 (tipped over 15); with level_lead_s 0.2 "
+                                            "40/50 at 10.0 cm, 0.25 37/50; a final descent of 0.45 m/s 36/50, "
+                                            "idle thrust on contact 34/50 (bench/RESULTS.md)")
     drag_z: float = param(0.2, ge=0.0, doc="[1/s] linear vertical drag compensated (the plant's default)")
     drag_quad_z: float = param(0.0177, ge=0.0, doc="[1/m] quadratic vertical drag compensated (the plant's, rounded)")
     max_tilt_deg: float = param(35.0, gt=0.0, lt=90.0,
@@ -348,6 +360,20 @@ class PositionControllerConfig:
         s2 = vx * vx + vy * vy
         return self.drag_down_xy4 * s2 * s2
 
+    def drag_down_limited(self, vx: float, vy: float, max_tilt: float) -> float:
+        """:meth:`drag_down` as far as a tilt limit ``max_tilt`` [rad] lets the vehicle lean
+        into the drag (``drag_down_lean``): scaled by ``min(1, tan(max_tilt) / tan(lean))``,
+        ``tan(lean) = drag_gain_xy |v_xy| / (g + drag_down)``, the lean that holds the drag;
+        0 for a level-off (``max_tilt`` 0), the whole of it wherever the limit allows the lean;
+        off, :meth:`drag_down` whatever the limit."""
+        n = self.drag_down(vx, vy)
+        if not self.drag_down_lean or n <= 0.0:
+            return n
+        held = self.drag_gain_xy(vx, vy) * math.hypot(vx, vy)
+        if held <= 0.0:
+            return n
+        return n * min(1.0, math.tan(max_tilt) * (self.g + n) / held)
+
 
 def attitude_from_acceleration(a_W, yaw: float, v_W=(0.0, 0.0, 0.0),
                                cfg: PositionControllerConfig = PositionControllerConfig(),
@@ -358,7 +384,8 @@ def attitude_from_acceleration(a_W, yaw: float, v_W=(0.0, 0.0, 0.0),
 
     The thrust vector ``t = a + g e_z + D(v) v + n(v_xy) e_z`` (the drag in world axes, linear
     plus quadratic: ``D(v) = diag(c_xy + q_xy |v_xy|, same, c_z + q_z |v_z|)``, and the
-    vertical part of the body-frame drag in forward flight ``n = drag_down_xy4 |v_xy|^4``; the plant's drag
+    vertical part of the body-frame drag in forward flight ``n = drag_down_xy4 |v_xy|^4``, as far as
+    ``max_tilt`` lets the vehicle lean into the drag, :meth:`PositionControllerConfig.drag_down_limited`; the plant's drag
     acts in body axes and on the true air speed, which the flight software knows only as
     its wind estimate, :mod:`alight.control.wind`), kept at least ``thrust_min`` up and
     its tilt limited to ``max_tilt`` [rad] (default ``cfg.max_tilt_deg``), gives roll
@@ -369,8 +396,8 @@ def attitude_from_acceleration(a_W, yaw: float, v_W=(0.0, 0.0, 0.0),
     v = np.asarray(v_W, dtype=float)
     kxy = cfg.drag_gain_xy(v[0], v[1])
     kz = cfg.drag_z + cfg.drag_quad_z * abs(v[2])
-    t = (a[0] + kxy * v[0], a[1] + kxy * v[1], a[2] + cfg.g + kz * v[2] + cfg.drag_down(v[0], v[1]))
     mt = math.radians(cfg.max_tilt_deg) if max_tilt is None else max_tilt
+    t = (a[0] + kxy * v[0], a[1] + kxy * v[1], a[2] + cfg.g + kz * v[2] + cfg.drag_down_limited(v[0], v[1], mt))
     roll, pitch, norm = thrust_attitude(t, yaw, mt, cfg.thrust_min)
     return AttitudeCommand(roll=roll, pitch=pitch, thrust=min(norm, cfg.thrust_max), yaw=float(yaw))
 

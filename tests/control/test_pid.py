@@ -1,5 +1,6 @@
 """PID: closed-form steps, anti-windup, derivative filter; acceleration -> attitude; tracking."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -308,3 +309,28 @@ def test_carried_point_moves_with_the_turning_target_as_finite_differences_say()
     np.testing.assert_allclose(p, st.point_W(r0))
     np.testing.assert_allclose(v, st.v_W + vr)
     np.testing.assert_allclose(a, st.a_W + ar)
+
+
+def test_with_drag_down_lean_a_level_off_at_speed_asks_the_plant_for_no_downforce():
+    # (control.pid.PositionControllerConfig.drag_down_lean, off by default: measured worse at
+    # 20 m/s, its doc) 20 m/s of still air, the level-off's tilt limit 0: the plant's level airframe meets
+    # the air in its rotor plane (body-z air speed 0), its drag is horizontal, the height is
+    # held on g alone (scenes.plant.body_drag); at the lean that holds 20 m/s it needs the
+    # steady fit's g + 0.85 m/s^2 (the fit's own test: test_planner's shared drag)
+    plant = PL.PlantConfig()
+    dg = PL.calibrate_drag(plant)
+    v = [20.0, 0.0, 0.0]
+    cfg = PositionControllerConfig(drag_down_lean=True)
+    level = attitude_from_acceleration([0.0, 0.0, 0.0], 0.0, v, cfg, max_tilt=0.0)
+    assert level.tilt == pytest.approx(0.0)
+    bx, by, bz = PL.body_drag(20.0, 0.0, 0.0, dg, level.thrust)
+    assert bz == 0.0 and level.thrust - plant.g - bz == pytest.approx(0.0, abs=1e-9)   # held: no climb
+    old = attitude_from_acceleration([0.0, 0.0, 0.0], 0.0, v, dataclasses.replace(cfg, drag_down_lean=False),
+                                     max_tilt=0.0)
+    assert old.thrust - plant.g == pytest.approx(cfg.drag_down(20.0, 0.0)) and old.thrust - plant.g > 0.8
+    lean = attitude_from_acceleration([0.0, 0.0, 0.0], 0.0, v, cfg)   # the 35 deg limit allows the 31 deg lean
+    assert lean.thrust * math.cos(lean.tilt) == pytest.approx(plant.g + cfg.drag_down(20.0, 0.0), rel=1e-12)
+    # half the lean's tangent: half the downforce
+    t_lean = math.tan(lean.tilt)
+    half = cfg.drag_down_limited(20.0, 0.0, math.atan(0.5 * t_lean))
+    assert half == pytest.approx(0.5 * cfg.drag_down(20.0, 0.0), rel=1e-9)
