@@ -6,7 +6,7 @@ speed and a horizontal speed behind the deck's (the level-off's loss); thrust at
 contact, then cut (the landing controller's default). Prints the verdict of each: ``ok``
 (rests on the deck) or the failure mode. The gear's limits: 1 m/s each way.
 
-    .venv/bin/python bench/bench_tipping.py [--speed 20]
+    .venv/bin/python bench/bench_tipping.py [--speed 20] [--pitch 0 3 6]
 """
 
 from __future__ import annotations
@@ -29,13 +29,14 @@ def _touching(pitch: float, v_W, td: C.TouchdownConfig, deck: PlatformConfig) ->
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--speed", type=float, default=20.0)
+    ap.add_argument("--pitch", type=float, nargs="+", default=[0.0, 3.0, 6.0], help="[deg] nose down")
     args = ap.parse_args()
     td, deck, plant = C.TouchdownConfig(), PlatformConfig(), PlantConfig()
     behind = (0.0, 0.2, 0.4, 0.6, 0.8, 0.95)
     print(f"deck at {args.speed:g} m/s; columns: speed behind the deck's [m/s]")
     print("| pitch [deg] | descent [m/s] | " + " | ".join(f"{u:g}" for u in behind) + " |")
     print("|---|---|" + "---|" * len(behind))
-    for pitch in (0.0, 3.0, 6.0):
+    for pitch in args.pitch:
         for descent in (0.4, 0.5, 0.6):
             cells = []
             for u in behind:

@@ -44,6 +44,7 @@ level.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -125,6 +126,19 @@ class LandingConfig:
                                    "circle)")
     level_tilt_deg: float = param(0.0, ge=0.0, lt=90.0,
                                   doc="[deg] the tilt limit of the level-off (0: level)")
+    level_flare_deg: float = param(3.0, ge=0.0, le=15.0,
+                                   doc="[deg] with level_tilt_deg 0: the level-off aims the thrust this far "
+                                       "back of vertical along the heading (nose up, the height held), so "
+                                       "the attitude passes level sooner and what is left of it at the contact "
+                                       "is nose up: the rear feet meet the deck first (at 20 m/s of air a "
+                                       "contact 3 deg nose down tips over once 0.6 m/s behind the deck, one 3-6 "
+                                       "deg nose up never: bench/bench_tipping.py); its deceleration, g "
+                                       "tan(flare), is led and aimed for with the drag's (level_carry_P, "
+                                       ":meth:`LandingController.level_loss`). Chosen 3 (2026-12-25; 0, level, "
+                                       "before): with position.drag_down_lean the geometric speed preset's 20 "
+                                       "m/s 38 -> 44 of 50 at 7.4 cm, every other cell within a flight and "
+                                       "0.5 cm; 2 / 4 deg without drag_down_lean 33 / 40 of 50 "
+                                       "(bench/RESULTS.md)")
     level_compensate: bool = param(True, doc="before the level-off, lead the reference by what the level-off "
                                               "will lose: once level the thrust holds no drag, the vehicle falls "
                                               "behind the deck by the drag it was holding (the drag model on the "
@@ -347,7 +361,8 @@ def level_carry_P(cfg: LandingConfig, a_d_P, feet_B=None, u_air_P=None) -> np.nd
     axis carries ``a (c dv_per (R/2 + T) - dx_per)`` (:func:`_level_off_loss`), ``c`` the
     lead's cap (:func:`lead_cap`) and R its ramp (:func:`lead_ramp`), at the air speed
     ``u_air_P`` (2,) [m/s]; without it ``c`` 1, R ``level_ramp_s`` and the lean against g
-    alone: the position lost during the level-off is lost whether or not it was led."""
+    alone: the position lost during the level-off is lost whether or not it was led. With
+    ``level_flare_deg`` the flare's deceleration along (``g tan(flare)``) is lost with ``a``."""
     pc = cfg.position
     a = np.asarray(a_d_P, dtype=float).reshape(2)
     lift = 0.0
@@ -359,11 +374,12 @@ def level_carry_P(cfg: LandingConfig, a_d_P, feet_B=None, u_air_P=None) -> np.nd
     v_c = cfg.final_descent_speed if cfg.end_descending else cfg.contact_descent_mps
     T = cfg.level_lead_s + max(0.0, lift) / v_c
     dv_per, dx_per = _level_off_loss(T, cfg.attitude_tau_s)
+    lost = a + np.array([_flare_decel(cfg), 0.0])   # the flare's deceleration is lost with the force held
     if u_air_P is None:
         c, R = 1.0, cfg.level_ramp_s
     else:
-        c, R = lead_cap_ramp(cfg, a, u_air_P, a * dv_per)
-    return a * (c * dv_per * (0.5 * R + T) - dx_per)
+        c, R = lead_cap_ramp(cfg, a, u_air_P, lost * dv_per)
+    return lost * (c * dv_per * (0.5 * R + T) - dx_per)
 
 
 def held_force_P(cfg: LandingConfig, target: TargetState, wind_W=None, integral_W=None) -> np.ndarray:
@@ -376,6 +392,11 @@ def held_force_P(cfg: LandingConfig, target: TargetState, wind_W=None, integral_
     held = np.zeros(2) if integral_W is None else np.asarray(integral_W, dtype=float)[:2]
     a = cfg.position.drag_gain_xy(u[0], u[1]) * u + np.array([held @ ex, held @ ey])
     return a + np.array([0.0, float(target.v) * float(target.omega)])
+
+
+def _flare_decel(cfg: LandingConfig) -> float:
+    """[m/s^2] the deceleration along the heading of the level-off's flare (``level_flare_deg``)."""
+    return cfg.position.g * math.tan(math.radians(cfg.level_flare_deg))
 
 
 def _level_off_loss(T: float, tau: float) -> tuple[float, float]:
@@ -511,6 +532,9 @@ class LandingController:
         max_tilt = math.radians(self.cfg.level_tilt_deg if level else self.cfg.max_tilt_deg)
         cmd, _ = self._pc.update(dt, p_W, v_W, ref.p_W, ref.v_W, ref.a_ff_W, yaw=target.theta, max_tilt=max_tilt,
                                  wind_W=wind_W)
+        if level and self.cfg.level_flare_deg > 0.0 and self.cfg.level_tilt_deg == 0.0:
+            f = math.radians(self.cfg.level_flare_deg)   # nose up along the heading, the vertical thrust kept
+            cmd = dataclasses.replace(cmd, pitch=-f, thrust=min(cmd.thrust / math.cos(f), self._pc.cfg.thrust_max))
         return cmd, ref, ref.p_W - np.asarray(p_W, dtype=float)
 
     def level_loss(self, p_W, v_W, target: TargetState, R_WB=None, wind_W=None,
@@ -538,7 +562,8 @@ class LandingController:
         T = cfg.level_lead_s + max(0.0, self.contact_in(p_W, v_W, target, None, t, e) -
                                    self.contact_in(p_W, v_W, target, R_WB, t, e))
         a_d, u = self._held_now(v_W, target, wind_W)
-        return a_d * _level_off_loss(T, cfg.attitude_tau_s)[0], a_d, u
+        lost = a_d + _flare_decel(cfg) * target.e_x[:2]   # the flare's deceleration lost with the drag's
+        return lost * _level_off_loss(T, cfg.attitude_tau_s)[0], a_d, u
 
     def _held_now(self, v_W, target: TargetState, wind_W=None) -> tuple[np.ndarray, np.ndarray]:
         """((2,) [m/s^2], (2,) [m/s]) in W: the horizontal force the vehicle holds now (the drag

@@ -324,19 +324,18 @@ class PositionControllerConfig:
                                      "speed, at the lean that holds it: the plant's comes from the body-z air "
                                      "flow of that lean, and a level airframe's drag is horizontal "
                                      "(drag_down_lean)")
-    drag_down_lean: bool = param(False, doc="the drag's vertical part only as far as the tilt limit lets the "
-                                            "vehicle lean into the drag: drag_down times min(1, tan(max tilt) / "
-                                            "tan(the lean that holds the drag)), so a level-off (tilt limit 0) "
-                                            "asks for no downforce (the plant at 20 m/s of air: 0.85 m/s^2 down "
-                                            "at its 31.2 deg lean, 0 level, -0.15 to -0.19, up, at 5-10 deg). "
-                                            "Off (the default): the level-off asks for the full 0.85 m/s^2 too "
-                                            "much at 20 m/s, which slows its descent (0.42 m/s at contact against "
-                                            "the plan's 0.6). Measured on (geometric speed preset, 20 m/s, seeds "
-                                            "0-49, 2026-12-25): the contact 0.44 m/s behind the deck's speed "
-                                            "against 0.70, but at 0.58 m/s down and 2.9 deg of tilt left, and "
-                                            "34/50 landed against 38 (tipped over 15); with level_lead_s 0.2 "
-                                            "40/50 at 10.0 cm, 0.25 37/50; a final descent of 0.45 m/s 36/50, "
-                                            "idle thrust on contact 34/50 (bench/RESULTS.md)")
+    drag_down_lean: bool = param(True, doc="the drag's vertical part only as far as the tilt limit lets the "
+                                           "vehicle lean into the drag: drag_down times min(1, tan(max tilt) / "
+                                           "tan(the lean that holds the drag)), so a level-off (tilt limit 0) "
+                                           "asks for no downforce (the plant at 20 m/s of air: 0.85 m/s^2 down "
+                                           "at its 31.2 deg lean, 0 level, -0.15 to -0.19, up, at 5-10 deg); "
+                                           "only a tilt limit below the lean (the level-off) changes anything. "
+                                           "Off (before 2026-12-25): the level-off asked for the full 0.85 m/s^2 "
+                                           "too much at 20 m/s, which slowed its descent (0.42 m/s at contact "
+                                           "against the plan's 0.6). Alone it landed fewer at 20 m/s (34/50 "
+                                           "against 38, tipped over 15: harder, less level contacts); with the "
+                                           "level-off's flare (landing.level_flare_deg 3, the default with it) "
+                                           "44/50 (geometric speed preset, seeds 0-49; bench/RESULTS.md)")
     drag_z: float = param(0.2, ge=0.0, doc="[1/s] linear vertical drag compensated (the plant's default)")
     drag_quad_z: float = param(0.0177, ge=0.0, doc="[1/m] quadratic vertical drag compensated (the plant's, rounded)")
     max_tilt_deg: float = param(35.0, gt=0.0, lt=90.0,

@@ -11,7 +11,14 @@ from alight.control.pid import TargetState
 from alight.control.planner import Planner, PlannerConfig
 
 
-def _plan_14(cfg: LandingConfig = LandingConfig()):
+def LC(**kw) -> LandingConfig:
+    """The landing config with the level-off level (``level_flare_deg`` 0, the default before
+    2026-12-25): the level-off's closed forms below are the level one's; the flare has its own
+    test."""
+    return LandingConfig(**{"level_flare_deg": 0.0, **kw})
+
+
+def _plan_14(cfg: LandingConfig = LC()):
     """The landing plan from 2 m above and 1 m behind a deck at 14 m/s (0.5 m high), its end
     from ``cfg``: the plan's feed-forward leans the vehicle ~20 deg into the drag."""
     target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
@@ -38,22 +45,25 @@ def _command(plan, cfg, height, descent=0.5):
 @pytest.mark.parametrize("height, levels", [(0.2, False), (0.08, False), (0.07, True), (0.0, True), (-0.05, True)])
 def test_the_vehicle_levels_when_contact_is_within_the_lead(plan_14, height, levels):
     # lead 0.15 s at 0.5 m/s of descent: level below 7.5 cm of gear height
-    cfg = LandingConfig(level_lead_s=0.15)
+    cfg = LC(level_lead_s=0.15)
     ctl, cmd, p, v, target = _command(plan_14, cfg, height)
     assert ctl.levelling(p, v, target) is levels
     flying = _command(plan_14, dataclasses.replace(cfg, level_lead_s=0.0), height)[1]
     assert flying.tilt > math.radians(15.0)              # the pace against the drag needs the lean
     if levels:
         assert cmd.tilt == pytest.approx(0.0, abs=1e-9)
-        # the vertical part of the thrust is what the PID asked for: the descent goes on
-        assert cmd.thrust == pytest.approx(flying.thrust * math.cos(flying.tilt), rel=1e-9)
+        # the vertical part of the thrust is what the PID asked for, less the drag's downforce
+        # of the lean it no longer has (position.drag_down_lean): the descent goes on
+        assert cmd.thrust == pytest.approx(flying.thrust * math.cos(flying.tilt) - cfg.position.drag_down(14.0, 0.0),
+                                           rel=1e-9)
+        assert cfg.position.drag_down(14.0, 0.0) == pytest.approx(5.3e-6 * 14.0 ** 4)
     else:
         assert cmd.tilt == pytest.approx(flying.tilt, abs=1e-12)
 
 
 def test_a_hover_just_above_the_deck_levels_too(plan_14):
     # no descent (or a climb): the rule takes 0.1 m/s, so within 1.5 cm it levels anyway
-    cfg = LandingConfig(level_lead_s=0.15)
+    cfg = LC(level_lead_s=0.15)
     for height, descent, levels in ((0.01, -0.2, True), (0.02, 0.0, False)):
         ctl, _, p, v, target = _command(plan_14, cfg, height, descent)
         assert ctl.levelling(p, v, target) is levels
@@ -61,7 +71,7 @@ def test_a_hover_just_above_the_deck_levels_too(plan_14):
 
 def test_the_level_off_is_latched_for_the_attempt(plan_14):
     # begun near the deck, a height estimate that jumps up again does not restore the lean
-    cfg = LandingConfig(level_lead_s=0.15)
+    cfg = LC(level_lead_s=0.15)
     ctl, cmd, p, v, target = _command(plan_14, cfg, 0.05)
     assert cmd.tilt == pytest.approx(0.0, abs=1e-9)
     higher = p + np.array([0.0, 0.0, 0.3])
@@ -71,16 +81,44 @@ def test_the_level_off_is_latched_for_the_attempt(plan_14):
 
 
 def test_a_partial_level_off_keeps_its_tilt_limit(plan_14):
-    cfg = LandingConfig(level_lead_s=0.15, level_tilt_deg=10.0)
+    cfg = LC(level_lead_s=0.15, level_tilt_deg=10.0)
     _, cmd, _, _, _ = _command(plan_14, cfg, 0.05)
     assert cmd.tilt == pytest.approx(math.radians(10.0), abs=1e-9)
+
+
+def test_a_flared_level_off_pitches_nose_up_holding_the_vertical_thrust_and_leads_its_deceleration(plan_14):
+    # level_flare_deg 3: levelled, the command is 3 deg nose up along the heading (pitch -3
+    # deg, FLU) with the level command's vertical thrust; the loss the lead gains adds the
+    # flare's g tan(3 deg) = 0.514 m/s^2 to the drag's, over the same lagged level-off
+    cfg = LC(level_lead_s=0.15)
+    flared = dataclasses.replace(cfg, level_flare_deg=3.0)
+    _, level, _, _, _ = _command(plan_14, cfg, 0.05)
+    ctl, cmd, p, v, target = _command(plan_14, flared, 0.05)
+    assert (cmd.roll, cmd.pitch) == pytest.approx((0.0, -math.radians(3.0)), abs=1e-12)
+    assert cmd.thrust * math.cos(math.radians(3.0)) == pytest.approx(level.thrust, rel=1e-12)
+    assert cmd.yaw == level.yaw
+    plain = LandingController(plan_14, cfg, gear_height=0.2)
+    here = np.array([0.0, 0.0, 0.9])
+    target0 = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
+    fresh = LandingController(plan_14, flared, gear_height=0.2)   # (no integral yet, as plain)
+    extra = fresh.level_loss(here, v, target0) - plain.level_loss(here, v, target0)
+    np.testing.assert_allclose(extra, [9.81 * math.tan(math.radians(3.0)) * (0.15 + 0.1 * math.expm1(-1.5)), 0.0],
+                               atol=1e-9)
+    # the plan's end aims behind for it too (level_carry_P, no feet, no cap: T = level_lead_s)
+    from alight.control.landing import level_carry_P
+    f, T, R = 9.81 * math.tan(math.radians(3.0)), 0.15, flared.level_ramp_s
+    dv, dx = T + 0.1 * math.expm1(-T / 0.1), T * T / 2 - 0.1 * T - 0.1 * 0.1 * math.expm1(-T / 0.1)
+    more = level_carry_P(flared, (4.0, 0.5)) - level_carry_P(cfg, (4.0, 0.5))
+    np.testing.assert_allclose(more, [f * (dv * (R / 2 + T) - dx), 0.0], atol=1e-12)
+    # not levelled yet: the flight's lean, no flare
+    assert _command(plan_14, flared, 0.2)[1].tilt == pytest.approx(_command(plan_14, cfg, 0.2)[1].tilt, abs=1e-12)
 
 
 def test_the_lowest_foot_of_a_leaning_vehicle_predicts_the_contact(plan_14):
     # leaning 20 deg forward, the front feet (0.16 m ahead, 0.2 m down) are 4.3 cm lower than
     # level: at 10 cm of gear height and 0.5 m/s the level feet predict 0.20 s, the front feet 0.115 s
     from alight.scenes.contact import TouchdownConfig, feet_B
-    cfg = LandingConfig(level_lead_s=0.15)
+    cfg = LC(level_lead_s=0.15)
     ctl = LandingController(plan_14, cfg, gear_height=0.2, feet_B=feet_B(TouchdownConfig()))
     target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
     p, v = np.array([0.0, 0.0, 0.5 + 0.2 + 0.1]), np.array([14.0, 0.0, -0.5])
@@ -94,7 +132,7 @@ def test_the_level_off_loses_the_drag_it_was_holding(plan_14):
     # a 14 m/s deck in a 5 m/s headwind: 19 m/s of air, the compensated drag (0.087 + 0.0118 * 19)
     # * 19 = 5.91 m/s^2; level (no lifted foot), the level-off lasts level_lead_s (0.15 s) and,
     # behind a 0.1 s attitude lag, loses 5.91 * (0.15 - 0.1 (1 - e^-1.5)) = 0.43 m/s
-    cfg = LandingConfig(level_lead_s=0.15, level_compensate=True)
+    cfg = LC(level_lead_s=0.15, level_compensate=True)
     ctl = LandingController(plan_14, cfg, gear_height=0.2)
     target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
     v, wind = np.array([14.0, 0.0, -0.5]), np.array([-5.0, 0.0, 0.0])
@@ -118,7 +156,7 @@ def test_the_reference_leads_by_what_the_level_off_will_lose(plan_14):
     # rate: the lead's position, velocity and acceleration are consistent with each other
     # (the velocity the derivative of the position, the acceleration of the velocity); the
     # contact predicted from the descent speed here (the plan's prediction: its own test)
-    cfg = LandingConfig(level_lead_s=0.15, level_compensate=True, level_ramp_s=0.5, contact_prediction="descent")
+    cfg = LC(level_lead_s=0.15, level_compensate=True, level_ramp_s=0.5, contact_prediction="descent")
     ctl = LandingController(plan_14, cfg, gear_height=0.2)
     target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
     v, wind = np.array([14.0, 0.0, -0.5]), np.array([-5.0, 0.0, 0.0])
@@ -178,7 +216,7 @@ def test_the_plan_predicts_the_contact_through_its_flare():
     # "plan" prediction finds when the gear (0.2 m under the body) reaches the deck along the
     # plan (then final_descent_speed)
     from alight.control.planner import plan_sample
-    cfg = LandingConfig(contact_prediction="plan", end_descending=False, end_height=0.1, final_descent_speed=0.3)
+    cfg = LC(contact_prediction="plan", end_descending=False, end_height=0.1, final_descent_speed=0.3)
     target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
     plan_14 = _plan_14(cfg)   # the end pinned at rest, whatever the defaults
     assert plan_14.zdot[-1] == pytest.approx(0.0, abs=1e-9)
@@ -204,7 +242,7 @@ def test_a_vehicle_descending_faster_than_its_plan_is_predicted_to_touch_sooner(
     # level-off touched down leaning 7-8 deg and tipped); the PID's error model ("pid")
     # brings it forward too, by less (the loop takes the error out)
     from alight.control.planner import plan_sample
-    ctl = LandingController(plan_14, LandingConfig(contact_prediction="plan", contact_error="hold"), gear_height=0.2)
+    ctl = LandingController(plan_14, LC(contact_prediction="plan", contact_error="hold"), gear_height=0.2)
     target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
     t = plan_14.t_end - 0.8
     s = plan_sample(plan_14, t)
@@ -214,7 +252,7 @@ def test_a_vehicle_descending_faster_than_its_plan_is_predicted_to_touch_sooner(
     assert faster < on_plan - 0.05
     # and no later than at the faster speed held with the plan's flare added: between the two
     assert faster > (s.z - 0.2) / (0.3 - s.zdot) - 1e-9
-    pid = LandingController(plan_14, LandingConfig(contact_prediction="plan", contact_error="pid"), gear_height=0.2)
+    pid = LandingController(plan_14, LC(contact_prediction="plan", contact_error="pid"), gear_height=0.2)
     assert pid.contact_in(p, np.array([14.0, 0.0, s.zdot]), target, t=t) == pytest.approx(on_plan, abs=1e-9)
     assert faster < pid.contact_in(p, np.array([14.0, 0.0, s.zdot - 0.3]), target, t=t) < on_plan - 0.02
 
@@ -226,7 +264,7 @@ def test_with_the_pid_error_model_a_speed_error_is_predicted_to_decay_as_the_loo
     # deck, integrated here step by step; held, the speed error brings it 0.12 s sooner
     from alight.control.landing import _pd_error
     from alight.control.planner import plan_sample
-    cfg = LandingConfig(contact_prediction="plan", contact_error="pid")
+    cfg = LC(contact_prediction="plan", contact_error="pid")
     kp, kd = cfg.position.z.kp, cfg.position.z.kd
     assert (kp, kd) == (3.0, 3.0)
     s_ = np.linspace(0.0, 3.0, 30001)
@@ -253,12 +291,12 @@ def test_with_the_pid_error_model_a_speed_error_is_predicted_to_decay_as_the_loo
         ee += de_ * 0.001
     t_touch = ts[np.argmax(z_ref + np.array(foot) <= 0.2)] - t
     pid = LandingController(plan_14, cfg, gear_height=0.2).contact_in(p, v, target, t=t)
-    held = LandingController(plan_14, LandingConfig(contact_prediction="plan", contact_error="hold"),
+    held = LandingController(plan_14, LC(contact_prediction="plan", contact_error="hold"),
                              gear_height=0.2).contact_in(p, v, target, t=t)
     assert pid == pytest.approx(t_touch, abs=0.005)                # 0.81 s
     assert held < pid - 0.1                                        # 0.69 s
     # "split" (the default): held for the level-off's start, the PID's for the lead's latch
-    split = LandingController(plan_14, LandingConfig(contact_prediction="plan"), gear_height=0.2)
+    split = LandingController(plan_14, LC(contact_prediction="plan"), gear_height=0.2)
     assert split.cfg.contact_error == "split"
     assert split.contact_in(p, v, target, t=t) == pytest.approx(held, abs=1e-12)
     assert split.contact_in(p, v, target, t=t, error=split._error("lead")) == pytest.approx(pid, abs=1e-12)
@@ -273,7 +311,7 @@ def test_the_plan_ends_behind_the_tag_by_what_the_lead_carries():
     # position lost during the level-off
     from alight.control.landing import level_carry
     from alight.scenes.contact import TouchdownConfig, feet_B
-    cfg = LandingConfig(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5, level_ramp_max_s=0.5)
+    cfg = LC(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5, level_ramp_max_s=0.5)
     feet = feet_B(TouchdownConfig())
     a_d = (0.087 + 0.0118 * 15.0) * 15.0
     th = math.atan2(a_d, 9.81 + 5.3e-6 * 15.0 ** 4)
@@ -344,7 +382,7 @@ def test_the_lead_is_capped_by_the_tilt_the_airframe_has_left(v_air, dv_max):
     # over R = 0.5 s and holding it takes dv / R + k' dv (k' = 0.087 + 2 * 0.0118 v, the drag's
     # slope): the lead is scaled to 0.8 of that margin (level_authority), level_cap off leaves it
     from alight.control.landing import lead_cap
-    cfg = LandingConfig(level_ramp_s=0.5, level_ramp_max_s=0.5)   # the ramp never lengthened (lead_ramp)
+    cfg = LC(level_ramp_s=0.5, level_ramp_max_s=0.5)   # the ramp never lengthened (lead_ramp)
     a_d = (0.087 + 0.0118 * v_air) * v_air
     want = 0.8 * ((9.81 + 5.3e-6 * v_air ** 4) * math.tan(math.radians(35.0)) - a_d) / (2.0 + 0.087 + 0.0236 * v_air)
     assert want == pytest.approx(dv_max, abs=0.005)
@@ -363,7 +401,7 @@ def test_a_capped_lead_is_what_the_lead_gains_and_the_plan_end_carries():
     from alight.control.landing import lead_cap, level_carry, level_carry_P
     from alight.scenes.contact import TouchdownConfig, feet_B
     feet = feet_B(TouchdownConfig())
-    cfg = LandingConfig(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5, level_ramp_max_s=0.5,
+    cfg = LC(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5, level_ramp_max_s=0.5,
                         contact_prediction="descent")
     free = dataclasses.replace(cfg, level_cap=False)
     a_d = (0.087 + 0.0118 * 20.0) * 20.0
@@ -400,7 +438,7 @@ def test_where_the_margin_is_short_the_ramp_lengthens_to_gain_the_lead(v_air):
     # lengthens to 1 / (0.8 m / dv - k') = 0.74 s, the whole lead gained) nor at 20 (that R
     # is past level_ramp_max_s, 1 s: the ramp is that, the lead capped to what 1 s gains)
     from alight.control.landing import lead_cap, lead_ramp
-    cfg = LandingConfig(level_ramp_s=0.5, level_ramp_max_s=1.0)
+    cfg = LC(level_ramp_s=0.5, level_ramp_max_s=1.0)
     a_d = (0.087 + 0.0118 * v_air) * v_air
     m = (9.81 + 5.3e-6 * v_air ** 4) * math.tan(math.radians(35.0)) - a_d
     k = 0.087 + 0.0236 * v_air
@@ -419,7 +457,7 @@ def test_where_the_margin_is_short_the_ramp_lengthens_to_gain_the_lead(v_air):
     # 0.9 s out, the level-off 0.75 s out (no attitude given: no lift); the loss level (0.15 s
     # of the held force) is ~0.47 m/s at 20 m/s (R lengthens to ~0.86 s: latched now), less at
     # 14 and 18 m/s (R stays 0.5 s: not yet)
-    ctl = LandingController(_plan_14(), LandingConfig(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5,
+    ctl = LandingController(_plan_14(), LC(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5,
                                                       level_ramp_max_s=1.0, contact_prediction="descent"),
                             gear_height=0.2)
     target = TargetState((0.0, 0.0, 0.5), 0.0, v_air)
@@ -448,7 +486,7 @@ def test_without_level_across_only_the_loss_along_is_capped_and_led():
     # scales the along loss by its own size (the tilt margin from the whole force held), not
     # by the norm with the across part (which would cap it harder than the plan's end carries)
     from alight.control.landing import lead_cap
-    cfg = LandingConfig(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5, level_ramp_max_s=0.5,
+    cfg = LC(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5, level_ramp_max_s=0.5,
                         contact_prediction="descent", level_across=False)
     plan = _plan_14()
     target = TargetState((0.0, 0.0, 0.5), 0.0, 20.0)
@@ -467,7 +505,7 @@ def test_without_level_across_only_the_loss_along_is_capped_and_led():
 def test_the_carry_along_and_across_comes_from_the_force_held_and_the_lean_it_takes():
     from alight.control.landing import held_force_P, level_carry, level_carry_P
     from alight.scenes.contact import TouchdownConfig, feet_B
-    cfg = LandingConfig(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5)
+    cfg = LC(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5)
     feet = feet_B(TouchdownConfig())
     # along only it is level_carry's (15 m/s of air: 3.96 m/s^2, pitched 21.5 deg against g and the
     # drag's vertical part; without the air speed the lean is against g alone: 22.0 deg, more lift)
@@ -502,7 +540,7 @@ def test_the_carry_along_and_across_comes_from_the_force_held_and_the_lean_it_ta
 def test_across_a_turning_deck_the_lead_includes_its_turn_and_the_reference_aims_outside(plan_14):
     # a 30 m circle at 10 m/s in still air, the gear a single foot below (no lift): the
     # level-off lasts level_lead_s and loses the drag along and v omega across
-    cfg = LandingConfig(level_lead_s=0.15, level_compensate=True, level_ramp_s=0.5, contact_prediction="descent",
+    cfg = LC(level_lead_s=0.15, level_compensate=True, level_ramp_s=0.5, contact_prediction="descent",
                         level_across=True)
     w = 1.0 / 3.0
     target = TargetState((0.0, 0.0, 0.5), 0.0, 10.0, omega=w)
@@ -538,7 +576,7 @@ def test_the_reference_aims_outside_the_turn_by_what_the_lead_carries_inwards(pl
     # it follows the estimate until the lead latches, then holds
     from alight.control.landing import air_P, held_force_P, level_carry_P
     from alight.scenes.contact import TouchdownConfig, feet_B
-    cfg = LandingConfig(level_lead_s=0.15, level_compensate=True, level_ramp_s=0.5, contact_prediction="descent",
+    cfg = LC(level_lead_s=0.15, level_compensate=True, level_ramp_s=0.5, contact_prediction="descent",
                         level_across=True)
     feet = feet_B(TouchdownConfig())
     ctl = LandingController(plan_14, cfg, gear_height=0.2, feet_B=feet)
@@ -579,7 +617,7 @@ def test_the_reference_aims_outside_the_turn_by_what_the_lead_carries_inwards(pl
 
 @pytest.mark.parametrize("across", [False, True])
 def test_a_re_plan_starts_from_the_state_less_the_lead(plan_14, across):
-    cfg = LandingConfig(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5, level_across=across)
+    cfg = LC(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5, level_across=across)
     ctl = LandingController(plan_14, cfg, gear_height=0.2)
     t = plan_14.t_end
     v = np.array([14.0, 0.0, -0.5])
@@ -599,7 +637,7 @@ def test_a_re_plan_starts_from_the_state_less_the_lead(plan_14, across):
 def test_on_a_turning_deck_the_re_plan_starts_from_the_state_less_the_lead_and_the_aim(plan_14):
     # level_across on a 30 m circle at 10 m/s: what unled() takes off is what update() added
     # to the reference, the aim across and the turning frame's omega x r in the velocity too
-    cfg = LandingConfig(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5, contact_prediction="descent")
+    cfg = LC(level_compensate=True, level_lead_s=0.15, level_ramp_s=0.5, contact_prediction="descent")
     ctl = LandingController(plan_14, cfg, gear_height=0.2)
     plain = LandingController(plan_14, dataclasses.replace(cfg, level_compensate=False), gear_height=0.2)
     w, v = 1.0 / 3.0, np.array([10.0, 0.0, -0.5])
@@ -624,7 +662,7 @@ def test_the_plan_ends_descending_into_the_steady_final_descent():
     # velocity and position continuous across the plan's end, the contact (body at the 0.2 m
     # gear height) 1/6 s after it; the plan's model reaches that end exactly.
     from alight.control.landing import landing_reference
-    cfg = LandingConfig(end_descending=True, end_height=0.3, final_descent_speed=0.6)
+    cfg = LC(end_descending=True, end_height=0.3, final_descent_speed=0.6)
     target = TargetState((0.0, 0.0, 0.5), 0.0, 14.0)
     plan_14 = _plan_14(cfg)
     assert plan_14.z[-1] == pytest.approx(0.3, abs=1e-6) and plan_14.zdot[-1] == pytest.approx(-0.6, abs=1e-6)
@@ -639,5 +677,5 @@ def test_the_plan_ends_descending_into_the_steady_final_descent():
     # a level vehicle on the reference at the plan's end is predicted to touch 1/6 s later
     ctl = LandingController(plan_14, cfg, gear_height=0.2)
     assert ctl.contact_in(before.p_W, before.v_W, target, np.eye(3), t=plan_14.t_end) == pytest.approx(1 / 6, abs=0.002)
-    rest = landing_request(0.0, [-1.0, 0.0, 2.5], [14.0, 0.0, 0.0], target, LandingConfig(), PlannerConfig())
+    rest = landing_request(0.0, [-1.0, 0.0, 2.5], [14.0, 0.0, 0.0], target, LC(), PlannerConfig())
     assert rest.end[3] == 0.0 and rest.end[2] == 0.1    # the default end: at rest 0.1 m up

@@ -293,14 +293,16 @@ def test_a_circle_platform_landing_in_the_geometric_loop_lands():
     heading = np.unwrap([r.target_theta for r in res.rows])
     assert heading[-1] - heading[0] == pytest.approx(10.0 / 30.0 * res.t_end, rel=0.01)
     # the level-off led across the turn (landing.level_across, the deck's v omega = 3.3 m/s^2
-    # counted in what it loses): the contact comes 0.27 m/s across the deck (measured), led
-    # along the track only 0.66 m/s outwards, most of the gear's 1 m/s limit
+    # counted in what it loses): the contact comes 0.27 m/s across the deck (measured; 0.42
+    # with the flared level-off of 2026-12-25, whose 50 geometric seeds of this cell meet the
+    # deck at a median 0.17 m/s horizontally, 90th percentile 0.30, as before), led along the
+    # track only 0.66 m/s outwards, most of the gear's 1 m/s limit
     def across(r):
         th = r.rows[-1].target_theta
         return float(np.asarray(r.touchdown.v_rel_W)[:2] @ [-math.sin(th), math.cos(th)])
 
     along_only = ClosedLoop(replace_path(cfg, "landing.level_across", False)).run()
-    assert abs(across(res)) < 0.4 and across(along_only) < -0.5
+    assert abs(across(res)) < 0.45 and across(along_only) < -0.5
 
 
 def _circle_30m_10mps():
@@ -927,7 +929,9 @@ def test_the_contact_comes_at_the_final_descent_speed_in_a_headwind():
     # cost, every one lands at that descent, near level (with the wind estimate that follows
     # the gusts, 2026-12-24: 1.9-4.5 deg, seed 18 7.3 deg, a gust at the contact; the cell's
     # median 2.9 deg either way). Measured (geometric, seeds 0-149): 147/150 landed against
-    # 129/150 (146/150 with the gust-following wind estimate).
+    # 129/150 (146/150 with the gust-following wind estimate). With the flared level-off that
+    # asks for no downforce once level (2026-12-25) the contacts come a little faster than the
+    # plan's 0.6 m/s (seed 0: 0.751 m/s, 0.8 deg; the gear's limit is 1 m/s).
     speeds, tilts = {}, []
     for old in (False, True):
         for seed in (0, 1, 18, 21, 46):
@@ -937,7 +941,7 @@ def test_the_contact_comes_at_the_final_descent_speed_in_a_headwind():
             speeds[old, seed] = td.descent_speed
             if not old:
                 assert td.success, (seed, td.failure_mode, td.reasons)
-                assert 0.45 < td.descent_speed < 0.75 and math.degrees(td.tilt) < 8.0, (seed, td.descent_speed,
+                assert 0.45 < td.descent_speed < 0.8 and math.degrees(td.tilt) < 8.0, (seed, td.descent_speed,
                                                                                         td.tilt)
                 tilts.append(math.degrees(td.tilt))
     assert np.median(tilts) < 5.0, tilts

@@ -192,3 +192,18 @@ def test_the_contact_thrust_follows_its_command_through_the_motor_lag(ramp):
             assert C.contact_thrust_at((k + 1) * h, y0, yc, ramp, tau) == pytest.approx(y, abs=2e-3)
     if ramp == 0.0:
         assert C.contact_thrust_at(0.1, y0, yc, 0.0, tau) == pytest.approx(y0 * math.exp(-2.0))
+
+
+@pytest.mark.parametrize("pitch_deg, tips", [(3.0, True), (0.0, False), (-3.0, False)])
+def test_at_20mps_a_contact_nose_down_and_behind_the_deck_tips_back_one_nose_up_does_not(pitch_deg, tips):
+    # A deck at 20 m/s in still air, the vehicle 0.6 m/s behind it and 0.6 m/s down, motors
+    # cut on contact (bench/bench_tipping.py's map; landing.level_flare_deg's reason): front
+    # feet first, the normal force ahead of the CoM and the deck's friction below it both
+    # pitch the nose up, and it goes over backwards; rear feet first, the normal force behind
+    # the CoM pitches it down onto its front feet
+    V = 20.0
+    q = touching(rpy=(0.0, math.radians(pitch_deg), 0.0), v_W=(V - 0.6, 0.0, -0.6), thrust=G)
+    td = C.settle(q, PlatformState(0.0, 0.0, 0.0, 0.0, V, 0.0), still(V), DECK, PLANT, TD)
+    assert td.horizontal_speed == pytest.approx(0.6) and td.descent_speed == pytest.approx(0.6)
+    assert (td.failure_mode == "tipped over") is tips, td.reasons
+    assert td.success is (not tips)
