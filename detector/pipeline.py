@@ -90,9 +90,17 @@ class DetectorConfig:
         1.0, ge=0.0, le=10.0,
         doc="a detection whose corners come nearer the searched image's edge (the frame, or the window) than this "
             "many of its own cells (its quad's mean side over the family's width_at_border) is reported but not "
-            "chosen for the target: the image's edge clips the light ring the quad's edges are fitted against "
-            "(one cell on tag36h11), and the corners move (bench/bench_border.py); the window still follows it. "
-            "0: every detection may be chosen (before 2026-12-25). Chosen: the ring's width")
+            "chosen for the target, where its cells are at least edge_min_cell_px: the image's edge clips the "
+            "light ring the quad's edges are fitted against (one cell on tag36h11), and the corners move "
+            "(bench/bench_border.py); the window still follows it. 0: every detection may be chosen (before "
+            "2026-12-25). Chosen: the ring's width")
+    edge_min_cell_px: float = param(
+        10.0, ge=0.0, le=1000.0,
+        doc="[px] the edge rule (edge_clearance_cells) applies to tags whose cells are at least this large (the "
+            "tag near: 10 px is the 0.5 m tag within 1.4 m of the loop's 320x240 camera); a small tag's clipped "
+            "quad is off by at most about half its cell, a few px, a centimetre or two at the range where its cells "
+            "are small, while dropping it cost the `fast` scenario its re-acquisition of a tag entering at the "
+            "frame's edge (measured, 2026-12-25: no touchdown in 40 s; with this, lands). 0: every size")
     window: WindowConfig = field(default_factory=WindowConfig)
     resize: ResizeConfig = field(default_factory=ResizeConfig)
 
@@ -127,6 +135,16 @@ def border_clearance_cells(corners_px: np.ndarray, family: str, bounds: tuple[fl
     gap = min(float(np.min(c[:, 0] - u_lo)), float(np.min(u_hi - c[:, 0])),
               float(np.min(c[:, 1] - v_lo)), float(np.min(v_hi - c[:, 1])))
     return gap / max(cell, 1e-9)
+
+
+def clear_of_edge(corners_px: np.ndarray, family: str, bounds: tuple[float, float, float, float],
+                  cells: float, min_cell_px: float) -> bool:
+    """Whether a detection may be chosen under the edge rule (``DetectorConfig.edge_clearance_cells``,
+    ``edge_min_cell_px``): its cells smaller than ``min_cell_px`` [px], or its corners at least
+    ``cells`` of them inside ``bounds`` (:func:`border_clearance_cells`)."""
+    c = np.asarray(corners_px, dtype=float)
+    cell = float(np.mean(np.linalg.norm(c - np.roll(c, 1, axis=0), axis=1))) / _tags.family_layout(family).width_at_border
+    return cell < min_cell_px or border_clearance_cells(c, family, bounds) >= cells
 
 
 def _gray_from_srgb8(rgb8: np.ndarray) -> np.ndarray:
@@ -256,8 +274,8 @@ class TagDetector:
         ours = [d for d in out if (d.family, d.tag_id) in self.levels]
         bounds = ((-0.5, -0.5, W - 0.5, H - 0.5) if roi is None
                   else (roi.u0 - 0.5, roi.v0 - 0.5, roi.u1 - 0.5, roi.v1 - 0.5))
-        clear = [d for d in ours
-                 if border_clearance_cells(d.corners_px, d.family, bounds) >= self.cfg.edge_clearance_cells]
+        clear = [d for d in ours if clear_of_edge(d.corners_px, d.family, bounds, self.cfg.edge_clearance_cells,
+                                                  self.cfg.edge_min_cell_px)]
         chosen = self._choose(clear)
         # A window needs a pose: keep the last detection with one (one too near the edge to
         # be chosen still places the window); forget it when lost.

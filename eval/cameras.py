@@ -18,8 +18,8 @@ detections of that frame, the delivered image when there is one, and timings).
 
 Both decide what is in view with the datasets' rule (:func:`alight.render.camera.tag_view`);
 the geometric camera adds the detector's size limit (``min_side_px``), its dropouts and
-its edge rule (``detector.edge_clearance_cells``: a tag nearer the image's edge than that is
-reported, not chosen).
+its edge rule (``detector.edge_clearance_cells``, ``edge_min_cell_px``: a near tag nearer the
+image's edge than that is reported, not chosen).
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ import numpy as np
 
 from ..config import configclass, param
 from ..detector.backends import pose_T_CF
-from ..detector.pipeline import DetectorConfig, FrameDetections, border_clearance_cells
+from ..detector.pipeline import DetectorConfig, FrameDetections, clear_of_edge
 from ..detector.types import Detection
 from ..render.camera import CameraConfig, intrinsics, tag_view
 from ..render.scene import RenderConfig
@@ -88,12 +88,13 @@ class GeometricCamera:
     rendered = False
 
     def __init__(self, cfg: GeometricCameraConfig, camera: CameraConfig, design: _tags.PadDesign,
-                 rng: np.random.Generator, edge_clearance_cells: float = 0.0):
-        """``edge_clearance_cells``: the detector's rule (``DetectorConfig.edge_clearance_cells``):
-        a tag whose corners come nearer the image's edge than this many of its cells is
-        reported but not chosen, as the rendered camera's detector does."""
+                 rng: np.random.Generator, edge_rule: tuple[float, float] = (0.0, 0.0)):
+        """``edge_rule``: the detector's (``DetectorConfig.edge_clearance_cells``,
+        ``edge_min_cell_px``): a tag whose cells are at least the second [px] and whose corners
+        come nearer the image's edge than the first of them is reported but not chosen, as the
+        rendered camera's detector does."""
         self.cfg, self.design, self.rng = cfg, design, rng
-        self.edge_clearance_cells = edge_clearance_cells
+        self.edge_rule = edge_rule
         self.K = intrinsics(camera)
         self.size_px = (camera.width_px, camera.height_px)
         self.levels = {(t.family, t.tag_id): i for i, t in enumerate(design.tags)}
@@ -113,8 +114,7 @@ class GeometricCamera:
             out.append(Detection(spec.family, spec.tag_id, c, c.mean(axis=0), 0, 100.0,
                                  pose_T_CF(c, spec.size, self.K)))
         W, H = self.size_px
-        clear = [d for d in out if border_clearance_cells(d.corners_px, d.family, (-0.5, -0.5, W - 0.5, H - 0.5))
-                 >= self.edge_clearance_cells]
+        clear = [d for d in out if clear_of_edge(d.corners_px, d.family, (-0.5, -0.5, W - 0.5, H - 0.5), *self.edge_rule)]
         chosen = max(clear, key=lambda d: self.levels[(d.family, d.tag_id)]) if clear else None
         fd = FrameDetections(tuple(out), chosen, None, 1.0, time.perf_counter() - t0, None)
         return CameraFrame(world.t, fd, None, None)

@@ -489,7 +489,8 @@ def make_camera(cfg: LandConfig, rng: np.random.Generator, renderer=None) -> Loo
     camera reuses ``renderer`` when given (see :class:`~alight.eval.cameras.RenderedCamera`)."""
     design = pad_design(cfg.scenario.tag)
     if cfg.camera_mode == "geometric":
-        return GeometricCamera(cfg.geometric, cfg.camera, design, rng, cfg.detector.edge_clearance_cells)
+        return GeometricCamera(cfg.geometric, cfg.camera, design, rng,
+                               (cfg.detector.edge_clearance_cells, cfg.detector.edge_min_cell_px))
     threads = None if cfg.render_threads == 0 else cfg.render_threads
     return RenderedCamera(cfg.scenario, cfg.camera, cfg.render, cfg.rates.camera_hz, cfg.variant, cfg.detector,
                           design, rng, threads=threads, renderer=renderer)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from alight.detector.invariant import InvariantTransform, alpha_by_entropy, invariant_image
-from alight.detector.pipeline import DetectorConfig, TagDetector, border_clearance_cells, parse_variant
+from alight.detector.pipeline import DetectorConfig, TagDetector, border_clearance_cells, clear_of_edge, parse_variant
 from alight.detector.window import ResizeConfig, WindowConfig, resize_factor, roi_from_detection, scale_K
 from alight.render.camera import CameraConfig
 from alight.render.dataset import tag_truths
@@ -201,6 +201,20 @@ def test_border_clearance_in_the_tags_own_cells():
     assert border_clearance_cells(sq - [30.0, 0.0], "tag16h5", (-0.5, -0.5, 319.5, 239.5)) == pytest.approx(-9.5 / (80 / 6))
 
 
+def test_the_edge_rule_spares_small_tags():
+    # 10 px cells (an 80 px tag36h11 square) half a cell from the bottom edge: cut by the rule at
+    # the default 10 px; at 8 px cells (64 px) the same half cell is spared
+    big = np.array([[20.0, 234.5], [100.0, 234.5], [100.0, 154.5], [20.0, 154.5]])
+    small = np.array([[20.0, 235.5], [84.0, 235.5], [84.0, 171.5], [20.0, 171.5]])
+    bounds, cfg = (-0.5, -0.5, 319.5, 239.5), DetectorConfig()
+    assert border_clearance_cells(big, "tag36h11", bounds) == pytest.approx(0.5)
+    assert border_clearance_cells(small, "tag36h11", bounds) == pytest.approx(0.5)
+    assert not clear_of_edge(big, "tag36h11", bounds, cfg.edge_clearance_cells, cfg.edge_min_cell_px)
+    assert clear_of_edge(small, "tag36h11", bounds, cfg.edge_clearance_cells, cfg.edge_min_cell_px)
+    assert not clear_of_edge(small, "tag36h11", bounds, 1.0, 0.0)            # every size
+    assert clear_of_edge(big, "tag36h11", bounds, 0.5, 10.0)                 # at the clearance asked
+
+
 def _slid_to_the_edge(clearance_cells: float, height: float = 0.8):
     """A render with the tag slid toward the image's bottom edge until its true corners are
     ``clearance_cells`` of its cells from it (the slide from a first render at the centre)."""
@@ -228,6 +242,9 @@ def test_a_tag_cut_by_the_image_edge_is_reported_but_not_chosen():
     fd = det.process(srgb8=png)
     assert [d.tag_id for d in fd.detections] == [0] and fd.chosen is None
     assert det._last is fd.detections[0]          # the window still follows it
+    # the rule is for near tags only (edge_min_cell_px): these cells are ~20 px
+    small = TagDetector("gray", DetectorConfig(edge_min_cell_px=25.0), r.K, r.design).process(srgb8=png)
+    assert small.chosen is not None and small.chosen.tag_id == 0
     # A cell and a half inside, the same tag is chosen, its corners within a pixel (4 spp)
     r, [(png, _, truth)] = _slid_to_the_edge(1.5)
     fd = TagDetector("gray", DetectorConfig(), r.K, r.design).process(srgb8=png)
