@@ -946,3 +946,14 @@ def test_the_contact_comes_at_the_final_descent_speed_in_a_headwind():
                 tilts.append(math.degrees(td.tilt))
     assert np.median(tilts) < 5.0, tilts
     assert max(speeds[True, s] for s in (18, 21, 46)) > 0.8, speeds   # the old end: the hard contacts
+
+
+def test_the_fast_scenario_lands():
+    # `alight land --scenario fast` (14 m/s, rendered, the single 0.5 m tag): the built-in
+    # scenario the speed issue asks to land. Its tag leaves the view 0.2 s in and re-enters at
+    # the frame's edge, small (4.5 px cells); with the edge rule for every size those first
+    # detections were dropped and the vehicle never tracked (no touchdown in 40 s, measured
+    # 2026-12-25: detector.edge_min_cell_px). Seed 0 lands 0.111 m from the tag.
+    res = ClosedLoop(load_scenario("fast")).run()
+    assert res.status == "touchdown" and res.touchdown.success, (res.status, res.transitions)
+    assert float(np.linalg.norm(res.touchdown.offset_P)) < 0.25
