@@ -384,7 +384,8 @@ def attitude_from_acceleration(a_W, yaw: float, v_W=(0.0, 0.0, 0.0),
     The thrust vector ``t = a + g e_z + D(v) v + n(v_xy) e_z`` (the drag in world axes, linear
     plus quadratic: ``D(v) = diag(c_xy + q_xy |v_xy|, same, c_z + q_z |v_z|)``, and the
     vertical part of the body-frame drag in forward flight ``n = drag_down_xy4 |v_xy|^4``, as far as
-    ``max_tilt`` lets the vehicle lean into the drag, :meth:`PositionControllerConfig.drag_down_limited`; the plant's drag
+    ``max_tilt`` lets the vehicle lean into the drag,
+    :meth:`PositionControllerConfig.drag_down_limited`; the plant's drag
     acts in body axes and on the true air speed, which the flight software knows only as
     its wind estimate, :mod:`alight.control.wind`), kept at least ``thrust_min`` up and
     its tilt limited to ``max_tilt`` [rad] (default ``cfg.max_tilt_deg``), gives roll

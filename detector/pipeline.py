@@ -129,8 +129,7 @@ def border_clearance_cells(corners_px: np.ndarray, family: str, bounds: tuple[fl
     cells (the quad's mean side over ``family``'s ``width_at_border``); negative when a
     corner lies outside."""
     c = np.asarray(corners_px, dtype=float)
-    side = float(np.mean(np.linalg.norm(c - np.roll(c, 1, axis=0), axis=1)))
-    cell = side / _tags.family_layout(family).width_at_border
+    cell = _cell_px(c, family)
     u_lo, v_lo, u_hi, v_hi = bounds
     gap = min(float(np.min(c[:, 0] - u_lo)), float(np.min(u_hi - c[:, 0])),
               float(np.min(c[:, 1] - v_lo)), float(np.min(v_hi - c[:, 1])))
@@ -143,8 +142,13 @@ def clear_of_edge(corners_px: np.ndarray, family: str, bounds: tuple[float, floa
     ``edge_min_cell_px``): its cells smaller than ``min_cell_px`` [px], or its corners at least
     ``cells`` of them inside ``bounds`` (:func:`border_clearance_cells`)."""
     c = np.asarray(corners_px, dtype=float)
-    cell = float(np.mean(np.linalg.norm(c - np.roll(c, 1, axis=0), axis=1))) / _tags.family_layout(family).width_at_border
-    return cell < min_cell_px or border_clearance_cells(c, family, bounds) >= cells
+    return _cell_px(c, family) < min_cell_px or border_clearance_cells(c, family, bounds) >= cells
+
+
+def _cell_px(c: np.ndarray, family: str) -> float:
+    """[px] a detection's cell: its quad's mean side over ``family``'s ``width_at_border``."""
+    side = float(np.mean(np.linalg.norm(c - np.roll(c, 1, axis=0), axis=1)))
+    return side / _tags.family_layout(family).width_at_border
 
 
 def _gray_from_srgb8(rgb8: np.ndarray) -> np.ndarray:

@@ -114,7 +114,8 @@ class GeometricCamera:
             out.append(Detection(spec.family, spec.tag_id, c, c.mean(axis=0), 0, 100.0,
                                  pose_T_CF(c, spec.size, self.K)))
         W, H = self.size_px
-        clear = [d for d in out if clear_of_edge(d.corners_px, d.family, (-0.5, -0.5, W - 0.5, H - 0.5), *self.edge_rule)]
+        frame = (-0.5, -0.5, W - 0.5, H - 0.5)
+        clear = [d for d in out if clear_of_edge(d.corners_px, d.family, frame, *self.edge_rule)]
         chosen = max(clear, key=lambda d: self.levels[(d.family, d.tag_id)]) if clear else None
         fd = FrameDetections(tuple(out), chosen, None, 1.0, time.perf_counter() - t0, None)
         return CameraFrame(world.t, fd, None, None)

@@ -198,7 +198,8 @@ def test_border_clearance_in_the_tags_own_cells():
     assert border_clearance_cells(sq, "tag36h11", (-0.5, -0.5, 319.5, 239.5)) == pytest.approx(2.05)
     assert border_clearance_cells(sq + [0.0, 134.5], "tag36h11", (-0.5, -0.5, 319.5, 239.5)) == pytest.approx(0.5)
     # tag16h5: 6 cells; a corner outside the bounds is negative
-    assert border_clearance_cells(sq - [30.0, 0.0], "tag16h5", (-0.5, -0.5, 319.5, 239.5)) == pytest.approx(-9.5 / (80 / 6))
+    got = border_clearance_cells(sq - [30.0, 0.0], "tag16h5", (-0.5, -0.5, 319.5, 239.5))
+    assert got == pytest.approx(-9.5 / (80 / 6))
 
 
 def test_the_edge_rule_spares_small_tags():
