@@ -27,9 +27,7 @@ from alight.scenes.scenario import PlatformConfig
 
 
 def _touching(speed: float, td: C.TouchdownConfig, deck: PlatformConfig) -> QuadState:
-    q = trim([0.0, 0.0, 0.0], [speed, 0.0, -0.6], 0.0)
-    lowest = (C.feet_B(td) @ q.R_WB.T)[:, 2].min()
-    return QuadState(0.0, [0.0, 0.0, deck.deck_height - lowest - 1e-6], q.v_W, q.rpy, q.thrust)
+    return C.placed_on_deck(trim([0.0, 0.0, 0.0], [speed, 0.0, -0.6], 0.0), deck, td)
 
 
 def main() -> None:

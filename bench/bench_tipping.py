@@ -21,9 +21,7 @@ from alight.scenes.scenario import PlatformConfig
 
 
 def _touching(pitch: float, v_W, td: C.TouchdownConfig, deck: PlatformConfig) -> QuadState:
-    q = QuadState(0.0, [0.0, 0.0, 0.0], v_W, (0.0, pitch, 0.0), 9.81)
-    lowest = (C.feet_B(td) @ q.R_WB.T)[:, 2].min()
-    return QuadState(0.0, [0.0, 0.0, deck.deck_height - lowest - 1e-6], v_W, (0.0, pitch, 0.0), 9.81)
+    return C.placed_on_deck(QuadState(0.0, [0.0, 0.0, 0.0], v_W, (0.0, pitch, 0.0), 9.81), deck, td)
 
 
 def main() -> None:

@@ -129,11 +129,7 @@ def border_clearance_cells(corners_px: np.ndarray, family: str, bounds: tuple[fl
     cells (the quad's mean side over ``family``'s ``width_at_border``); negative when a
     corner lies outside."""
     c = np.asarray(corners_px, dtype=float)
-    cell = _cell_px(c, family)
-    u_lo, v_lo, u_hi, v_hi = bounds
-    gap = min(float(np.min(c[:, 0] - u_lo)), float(np.min(u_hi - c[:, 0])),
-              float(np.min(c[:, 1] - v_lo)), float(np.min(v_hi - c[:, 1])))
-    return gap / max(cell, 1e-9)
+    return _edge_gap_px(c, bounds) / max(_cell_px(c, family), 1e-9)
 
 
 def clear_of_edge(corners_px: np.ndarray, family: str, bounds: tuple[float, float, float, float],
@@ -142,7 +138,15 @@ def clear_of_edge(corners_px: np.ndarray, family: str, bounds: tuple[float, floa
     ``edge_min_cell_px``): its cells smaller than ``min_cell_px`` [px], or its corners at least
     ``cells`` of them inside ``bounds`` (:func:`border_clearance_cells`)."""
     c = np.asarray(corners_px, dtype=float)
-    return _cell_px(c, family) < min_cell_px or border_clearance_cells(c, family, bounds) >= cells
+    cell = _cell_px(c, family)
+    return cell < min_cell_px or _edge_gap_px(c, bounds) / max(cell, 1e-9) >= cells
+
+
+def _edge_gap_px(c: np.ndarray, bounds: tuple[float, float, float, float]) -> float:
+    """[px] the corners' ``c`` (4, 2) least distance to the edge of ``bounds`` (negative outside)."""
+    u_lo, v_lo, u_hi, v_hi = bounds
+    return min(float(np.min(c[:, 0] - u_lo)), float(np.min(u_hi - c[:, 0])),
+               float(np.min(c[:, 1] - v_lo)), float(np.min(v_hi - c[:, 1])))
 
 
 def _cell_px(c: np.ndarray, family: str) -> float:

@@ -52,6 +52,7 @@ Outcome (:class:`Touchdown`)
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -63,7 +64,8 @@ from . import motion as _motion
 from .motion import PlatformState
 from .plant import body_drag
 
-__all__ = ["TouchdownConfig", "Touchdown", "DeckLike", "feet_B", "tip_over_angles", "first_contact", "settle"]
+__all__ = ["TouchdownConfig", "Touchdown", "DeckLike", "feet_B", "tip_over_angles", "first_contact", "placed_on_deck",
+           "settle"]
 
 
 @configclass
@@ -177,6 +179,16 @@ def _feet_over(p_W, R_WB, feet: np.ndarray, ps: PlatformState, deck):
     f = np.asarray(p_W, dtype=float) + feet @ np.asarray(R_WB, dtype=float).T
     over = _over_deck(_deck_local(f, ps), deck)
     return f, over, np.where(over, deck.deck_height, 0.0)
+
+
+def placed_on_deck(q, deck, cfg: TouchdownConfig):
+    """The plant state ``q`` (a :class:`~alight.scenes.plant.QuadState`) moved up or down so that
+    its lowest foot (under its attitude) is just touching the deck top, 1 um into it (what
+    :func:`first_contact` reports as a contact); its velocity, attitude and thrust kept."""
+    lowest = float((feet_B(cfg) @ np.asarray(q.R_WB, dtype=float).T)[:, 2].min())
+    p = np.array(q.p_W, dtype=float)
+    p[2] = deck.deck_height - lowest - 1e-6
+    return dataclasses.replace(q, p_W=p)
 
 
 def first_contact(p_W, R_WB, ps: PlatformState, deck, cfg: TouchdownConfig) -> bool:

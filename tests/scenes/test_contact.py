@@ -21,9 +21,7 @@ TD = C.TouchdownConfig()
 def touching(rpy=(0.0, 0.0, 0.0), v_W=(0.0, 0.0, -0.5), xy=(0.0, 0.0), thrust=0.0, cfg=TD, ps=None):
     """A body whose lowest foot is just touching the deck top at (x, y) in W."""
     ps = ps or PlatformState(t=0.0, x=0.0, y=0.0, theta=0.0, v=0.0, omega=0.0)
-    q = QuadState(0.0, [xy[0], xy[1], 0.0], v_W, rpy, thrust)
-    lowest = (C.feet_B(cfg) @ q.R_WB.T)[:, 2].min()
-    return QuadState(0.0, [xy[0], xy[1], DECK.deck_height - lowest - 1e-6], v_W, rpy, thrust)
+    return C.placed_on_deck(QuadState(0.0, [xy[0], xy[1], 0.0], v_W, rpy, thrust), DECK, cfg)
 
 
 def still(speed=0.0):
