@@ -5,10 +5,10 @@ The `speed` campaign's pad (``tagCustom48h12-2level``: a 0.12 m tag inside a 0.6
 read by the outer tag from afar and by the inner one near the deck. Between the two there
 is a band of heights where the outer tag no longer fits the 320x240 frame (or comes within
 a cell of its edge: the edge rule) and the inner one is still small. This bench renders the
-pad on a still deck straight below a hovering quadrotor (the loop's camera, physical sensor
-and own shadow; the sun of the default scenario, so the shadow falls beside the pad) at
-camera heights ``--heights`` above the tag and lateral offsets ``--offsets`` along the
-heading, and delivers each render ``--draws`` times with fresh sensor noise. Per height it
+pad on a still deck below a hovering quadrotor (the loop's camera, physical sensor and own
+shadow; the sun of the default scenario) at the quadrotor's heights ``--heights`` above the
+tag and on the grid of its offsets ``--offsets`` along and across the heading, and delivers
+each render ``--draws`` times with fresh sensor noise. Per height it
 prints the inner tag's side and cell [px], the fraction of frames in which each detector
 variant chose a tag (and which level), and what the geometric camera would report for the
 same view (any in-frame tag with side >= ``geometric.min_side_px`` is detected 95 % of the
@@ -51,11 +51,8 @@ def _geometric_rate(cfg, world, design) -> tuple[float, str]:
 
     cam = GeometricCamera(dataclasses.replace(cfg.geometric, dropout=0.0), cfg.camera, design,
                           np.random.default_rng(0), (cfg.detector.edge_clearance_cells, cfg.detector.edge_min_cell_px))
-    fd = cam.capture(world, 0).detections
-    if fd.chosen is None:
-        return 0.0, "-"
-    return 1.0 - cfg.geometric.dropout, str(design.tags.index(next(t for t in design.tags
-                                                                     if t.tag_id == fd.chosen.tag_id)))
+    d = cam.capture(world, 0).detections.chosen
+    return (0.0, "-") if d is None else (1.0 - cfg.geometric.dropout, str(cam.levels[(d.family, d.tag_id)]))
 
 
 def _cell(cfg, r, variant: str, height: float, dx: float, dy: float, draws: int) -> dict:
@@ -70,16 +67,15 @@ def _cell(cfg, r, variant: str, height: float, dx: float, dy: float, draws: int)
     cam = SequenceCamera(r, cfg.rates.camera_hz)
     state = cam.initial_state()
     lin = cam.linear(world, 0, state)
-    inner = tag_truths(r, world)[-1].corners()
-    side = float(np.mean(np.linalg.norm(inner - np.roll(inner, 1, axis=0), axis=1)))
+    side = tag_truths(r, world)[-1].side_px
     rng = np.random.default_rng(1)
+    det = TagDetector(variant, cfg.detector, r.K, design)
     levels = []
     for _ in range(draws):
         d = cam.deliver(lin, state, rng)
-        det = TagDetector(variant, cfg.detector, r.K, design)
-        fd = det.process(srgb8=d.srgb8, linear=d.linear() if det.variant.invariant else None)
-        levels.append("-" if fd.chosen is None else
-                      str(next(i for i, t in enumerate(design.tags) if t.tag_id == fd.chosen.tag_id)))
+        det.reset()   # each draw a fresh sequence: no window, no a estimate carried over
+        ch = det.process(srgb8=d.srgb8, linear=d.linear() if det.variant.invariant else None).chosen
+        levels.append("-" if ch is None else str(det.levels[(ch.family, ch.tag_id)]))
     geo, geo_level = _geometric_rate(cfg, world, design)
     cell = side / family_layout(design.tags[-1].family).width_at_border
     return {"side": side, "cell": cell, "rate": float(np.mean([lv != "-" for lv in levels])),
